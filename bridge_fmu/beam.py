@@ -1,0 +1,128 @@
+"""Euler–Bernoulli beam finite elements: Hermite cubics, consistent mass.
+
+Degrees of freedom: node j carries the deflection w_j [m] (positive downward)
+and the rotation θ_j = dw/dx [rad]; global index 2j and 2j+1.  On rigid
+supports the end deflections are removed from the system; on elastic bearings
+they stay and carry the bearing springs.  Everything returned here is in the
+*reduced* numbering of the free degrees of freedom.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+
+from .parameters import BridgeParameters
+
+HALF_BANDWIDTH = 3  # neighbouring nodes couple DOFs 2j..2j+3
+
+
+def element_stiffness(length_m: float, ei_N_m2: float) -> np.ndarray:
+    """4×4 Hermite beam stiffness matrix [N/m, N, N·m]."""
+    l = length_m
+    return ei_N_m2 / l**3 * np.array([
+        [12.0, 6 * l, -12.0, 6 * l],
+        [6 * l, 4 * l * l, -6 * l, 2 * l * l],
+        [-12.0, -6 * l, 12.0, -6 * l],
+        [6 * l, 2 * l * l, -6 * l, 4 * l * l]])
+
+
+def element_mass(length_m: float, mass_per_m_kg_m: float) -> np.ndarray:
+    """4×4 consistent mass matrix of the Hermite beam element [kg, kg·m, kg·m²]."""
+    l = length_m
+    return mass_per_m_kg_m * l / 420.0 * np.array([
+        [156.0, 22 * l, 54.0, -13 * l],
+        [22 * l, 4 * l * l, 13 * l, -3 * l * l],
+        [54.0, 13 * l, 156.0, -22 * l],
+        [-13 * l, -3 * l * l, -22 * l, 4 * l * l]])
+
+
+@dataclass(frozen=True)
+class BeamMesh:
+    """Uniform mesh of the span and the map from global to free DOFs."""
+
+    span_m: float
+    n_elements: int
+    free_index: np.ndarray  # global DOF -> reduced index, -1 where constrained
+
+    @classmethod
+    def build(cls, params: BridgeParameters) -> "BeamMesh":
+        n_global = 2 * (params.n_elements + 1)
+        free = np.ones(n_global, dtype=bool)
+        if params.rigid_supports:
+            free[[0, n_global - 2]] = False
+        index = np.full(n_global, -1, dtype=np.intp)
+        index[free] = np.arange(int(free.sum()))
+        return cls(params.span_m, params.n_elements, index)
+
+    @property
+    def n_dofs(self) -> int:
+        return int((self.free_index >= 0).sum())
+
+    @property
+    def element_length_m(self) -> float:
+        return self.span_m / self.n_elements
+
+    def element_dofs(self) -> np.ndarray:
+        """(n_elements, 4) global DOF numbers of each element."""
+        first = 2 * np.arange(self.n_elements)
+        return first[:, None] + np.arange(4)[None, :]
+
+    def interpolation(self, x_m: np.ndarray):
+        """Hermite interpolation at positions ``x_m`` [m] from the entry support.
+
+        Returns ``(dofs, n, dn, on_span)``: reduced DOF numbers (k, 4), with -1
+        for constrained DOFs (their weights are zeroed), the shape function
+        values (k, 4) and their x-derivatives [1/m] (k, 4), and a mask of the
+        positions that lie on the span (weights are zero off the span).
+        """
+        x = np.atleast_1d(np.asarray(x_m, dtype=float))
+        l = self.element_length_m
+        on_span = (x >= 0.0) & (x <= self.span_m)
+        e = np.clip(np.floor(x / l).astype(np.intp), 0, self.n_elements - 1)
+        xi = np.clip(x / l - e, 0.0, 1.0)
+        xi2, xi3 = xi * xi, xi * xi * xi
+        n = np.stack([1 - 3 * xi2 + 2 * xi3, l * (xi - 2 * xi2 + xi3),
+                      3 * xi2 - 2 * xi3, l * (xi3 - xi2)], axis=1)
+        dn = np.stack([(6 * xi2 - 6 * xi) / l, 1 - 4 * xi + 3 * xi2,
+                       (6 * xi - 6 * xi2) / l, 3 * xi2 - 2 * xi], axis=1)
+        dofs = self.free_index[2 * e[:, None] + np.arange(4)[None, :]]
+        keep = (dofs >= 0) & on_span[:, None]
+        return np.where(dofs >= 0, dofs, 0), n * keep, dn * keep, on_span
+
+
+def assemble(params: BridgeParameters, mesh: BeamMesh):
+    """Reduced sparse stiffness K [N/m] and consistent mass M [kg] (CSR).
+
+    Bearing springs, where the supports are elastic, are added to K at the
+    end deflections.
+    """
+    l = mesh.element_length_m
+    ke = element_stiffness(l, params.bending_stiffness_N_m2)
+    me = element_mass(l, params.mass_per_m_kg_m)
+    dofs = mesh.element_dofs()
+    rows = np.repeat(dofs, 4, axis=1).ravel()
+    cols = np.tile(dofs, (1, 4)).ravel()
+    n_el = params.n_elements
+    n_global = 2 * (n_el + 1)
+    K = sp.coo_matrix((np.tile(ke.ravel(), n_el), (rows, cols)), shape=(n_global, n_global)).tocsr()
+    M = sp.coo_matrix((np.tile(me.ravel(), n_el), (rows, cols)), shape=(n_global, n_global)).tocsr()
+    if not params.rigid_supports:
+        springs = np.zeros(n_global)
+        springs[[0, n_global - 2]] = params.support_stiffness_N_per_m
+        K = K + sp.diags(springs)
+    free = np.flatnonzero(mesh.free_index >= 0)
+    return K[free][:, free].tocsr(), M[free][:, free].tocsr()
+
+
+def to_upper_banded(A: sp.spmatrix, half_bandwidth: int = HALF_BANDWIDTH) -> np.ndarray:
+    """Symmetric sparse matrix to LAPACK upper banded storage ab[u + i - j, j]."""
+    A = A.tocoo()
+    upper = A.col >= A.row
+    i, j, v = A.row[upper], A.col[upper], A.data[upper]
+    if np.any(j - i > half_bandwidth):
+        raise ValueError("matrix is wider than the declared bandwidth")
+    ab = np.zeros((half_bandwidth + 1, A.shape[0]))
+    np.add.at(ab, (half_bandwidth + i - j, j), v)
+    return ab

@@ -1,0 +1,248 @@
+"""The span as a time-stepping model: assembled and factorised once.
+
+Equation of motion (reduced DOFs, positive downward)::
+
+    M ü + C u̇ + K u = f(t),     C = b·K,  b = ξ1/(π·f1)
+
+integrated by Newmark's method (average acceleration by default).  The
+effective matrix K + a0·M + a1·C is symmetric positive definite and banded
+(half-bandwidth 3); it is Cholesky-factorised once with LAPACK ``dpbtrf`` and
+every step costs two sparse products and one banded solve, i.e. work linear
+in the number of elements.
+
+Step convention: :meth:`BridgeModel.step` takes the load at the *end* of the
+step, f(t + h), as Newmark's scheme does; the FMU documents the same for its
+inputs, so that a converged implicit co-simulation equals the monolithic
+solution.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.linalg import eigh
+from scipy.linalg.lapack import dpbtrf, dpbtrs
+
+from .beam import BeamMesh, assemble, to_upper_banded
+from .errors import BridgeDivergedError, BridgeInputError, BridgeParameterError
+from .parameters import BridgeParameters
+from .track import FlatProfile, RailProfile
+
+# A deflection this large means the step has blown up, not that the span sags.
+DIVERGENCE_LIMIT_M = 1.0e3
+
+
+@dataclass(frozen=True)
+class NewmarkScheme:
+    """Newmark's β and γ [-]; the default is the average-acceleration rule."""
+
+    beta: float = 0.25
+    gamma: float = 0.5
+
+    def __post_init__(self):
+        for key in ("beta", "gamma"):
+            value = getattr(self, key)
+            if not isinstance(value, (int, float)) or not math.isfinite(value) or value <= 0:
+                raise BridgeParameterError(f"newmark {key}", value, "must be a positive number")
+        if self.gamma < 0.5 or self.beta < 0.25 * (self.gamma + 0.5) ** 2 - 1e-15:
+            raise BridgeParameterError(
+                "newmark beta", self.beta,
+                f"with gamma = {self.gamma} is not unconditionally stable "
+                "(need gamma >= 1/2 and beta >= (gamma + 1/2)^2 / 4)")
+
+    def coefficients(self, h: float) -> tuple[float, ...]:
+        """(a0, a1, a2, a3, a4, a5) of the displacement form of the scheme, step h [s]."""
+        b, g = self.beta, self.gamma
+        return (1.0 / (b * h * h), g / (b * h), 1.0 / (b * h),
+                0.5 / b - 1.0, g / b - 1.0, h * (0.5 * g / b - 1.0))
+
+
+@dataclass(frozen=True)
+class BridgeState:
+    """Displacement [m], velocity [m/s] and acceleration [m/s²] of the free DOFs.
+
+    Rotational DOFs carry [rad], [rad/s], [rad/s²].  The arrays are never
+    modified in place: a step returns a new state.
+    """
+
+    u: np.ndarray
+    v: np.ndarray
+    a: np.ndarray
+
+    def copy(self) -> "BridgeState":
+        return BridgeState(self.u.copy(), self.v.copy(), self.a.copy())
+
+    def as_vector(self) -> np.ndarray:
+        return np.concatenate([self.u, self.v, self.a])
+
+    @classmethod
+    def from_vector(cls, vector: np.ndarray) -> "BridgeState":
+        u, v, a = np.split(np.array(vector, dtype=float), 3)
+        return cls(u, v, a)
+
+
+@dataclass(frozen=True)
+class RailResponse:
+    """Rail elevation under moving contact points, positive downward.
+
+    w_m: beam deflection plus rail profile [m]; v_m_s: its total time
+    derivative along the moving point [m/s].
+    """
+
+    w_m: np.ndarray
+    v_m_s: np.ndarray
+
+
+class BridgeModel:
+    """A span with its track, discretised and factorised for a fixed step.
+
+    Parameters
+    ----------
+    params : BridgeParameters
+    time_step_s : float
+        Newmark step h [s]; the effective matrix is factorised for it.
+    scheme : NewmarkScheme
+    profile : RailProfile
+        Rail profile r(x) (positive downward); flat by default.
+    """
+
+    def __init__(self, params: BridgeParameters, time_step_s: float,
+                 scheme: NewmarkScheme = NewmarkScheme(),
+                 profile: RailProfile | None = None):
+        if not isinstance(time_step_s, (int, float)) or not math.isfinite(time_step_s) \
+                or time_step_s <= 0:
+            raise BridgeParameterError("time_step_s", time_step_s, "must be a positive number")
+        self.params = params
+        self.h = float(time_step_s)
+        self.scheme = scheme
+        self.profile = profile if profile is not None else FlatProfile()
+        self.mesh = BeamMesh.build(params)
+        self.K, self.M = assemble(params, self.mesh)
+        self.b = params.stiffness_damping_s
+        self.coef = scheme.coefficients(self.h)
+        a0, a1 = self.coef[0], self.coef[1]
+        k_eff = self.K * (1.0 + a1 * self.b) + self.M * a0
+        self._factor, info = dpbtrf(to_upper_banded(k_eff))
+        if info != 0:
+            raise BridgeParameterError("effective stiffness", info,
+                                       "is not positive definite (check the parameters)")
+        dofs, n, _, _ = self.mesh.interpolation([params.sensor_position_m])
+        self._sensor = (dofs[0], n[0])
+
+    # -- linear algebra -------------------------------------------------
+    @property
+    def n_dofs(self) -> int:
+        return self.mesh.n_dofs
+
+    def solve(self, rhs: np.ndarray) -> np.ndarray:
+        """Solve (K + a0·M + a1·C) x = rhs for a vector or a matrix of columns."""
+        x, info = dpbtrs(self._factor, rhs)
+        if info != 0:  # only on a malformed argument; the factor itself is valid
+            raise RuntimeError(f"dpbtrs failed with info = {info}")
+        return x
+
+    def initial_state(self) -> BridgeState:
+        """The unloaded span at rest (its static equilibrium under dead load)."""
+        z = np.zeros(self.n_dofs)
+        return BridgeState(z, z.copy(), z.copy())
+
+    def history_rhs(self, state: BridgeState) -> np.ndarray:
+        """The part of the Newmark right-hand side known from the state at t."""
+        a0, _, a2, a3, _, _ = self.coef
+        return (self.M @ (a0 * state.u + a2 * state.v + a3 * state.a)
+                + self.K @ (self.b * self.velocity_history(state)))
+
+    def velocity_history(self, state: BridgeState) -> np.ndarray:
+        """a1·u + a4·u̇ + a5·ü at t, so that u̇(t + h) = a1·u(t + h) − this."""
+        _, a1, _, _, a4, a5 = self.coef
+        return a1 * state.u + a4 * state.v + a5 * state.a
+
+    def complete_step(self, state: BridgeState, u_new: np.ndarray,
+                      time_s: float = math.nan) -> BridgeState:
+        """Velocity and acceleration at t + h from the new displacement.
+
+        Raises BridgeDivergedError if ``u_new`` is not finite or beyond any
+        physical deflection (``time_s`` labels the error).
+        """
+        peak = float(np.max(np.abs(u_new), initial=0.0))
+        if not math.isfinite(peak) or peak > DIVERGENCE_LIMIT_M:
+            raise BridgeDivergedError(time_s, "max |u| [m]", peak)
+        a0, _, a2, a3, _, _ = self.coef
+        h, g = self.h, self.scheme.gamma
+        a_new = a0 * (u_new - state.u) - a2 * state.v - a3 * state.a
+        v_new = state.v + h * ((1.0 - g) * state.a + g * a_new)
+        return BridgeState(u_new, v_new, a_new)
+
+    # -- loads and responses --------------------------------------------
+    def load_vector(self, x_m: np.ndarray, force_N: np.ndarray) -> np.ndarray:
+        """Consistent nodal loads of point forces ``force_N`` [N, downward] at ``x_m`` [m].
+
+        Forces off the span (approach, exit) do not load the beam.
+        """
+        dofs, n, _, _ = self.mesh.interpolation(x_m)
+        f = np.zeros(self.n_dofs)
+        np.add.at(f, dofs.ravel(), (n * np.asarray(force_N, dtype=float)[:, None]).ravel())
+        return f
+
+    def step(self, state: BridgeState, x_m: np.ndarray, force_N: np.ndarray,
+             time_s: float = math.nan) -> BridgeState:
+        """Advance one step under forces ``force_N`` [N] at ``x_m`` [m], both at t + h.
+
+        Raises BridgeInputError for non-finite inputs and BridgeDivergedError
+        if the new state is not finite or beyond any physical deflection;
+        ``time_s`` (the new time) only labels those errors.
+        """
+        x = np.asarray(x_m, dtype=float)
+        F = np.asarray(force_N, dtype=float)
+        _check_finite("contact position x [m]", x)
+        _check_finite("contact force F [N]", F)
+        u_new = self.solve(self.history_rhs(state) + self.load_vector(x, F))
+        return self.complete_step(state, u_new, time_s)
+
+    def rail_response(self, state: BridgeState, x_m: np.ndarray,
+                      speed_m_s: np.ndarray | float) -> RailResponse:
+        """Rail elevation and its rate under contact points at ``x_m`` moving at ``speed_m_s``.
+
+        w = N(x)·u + r(x) and dw/dt = N(x)·u̇ + ẋ·(N'(x)·u + r'(x)); off the
+        span the ground is rigid and only the profile remains.
+        """
+        x = np.atleast_1d(np.asarray(x_m, dtype=float))
+        xdot = np.broadcast_to(np.asarray(speed_m_s, dtype=float), x.shape)
+        dofs, n, dn, _ = self.mesh.interpolation(x)
+        w = (n * state.u[dofs]).sum(axis=1) + self.profile.elevation_m(x)
+        slope = (dn * state.u[dofs]).sum(axis=1) + self.profile.slope(x)
+        v = (n * state.v[dofs]).sum(axis=1) + xdot * slope
+        return RailResponse(w, v)
+
+    def sensor(self, state: BridgeState) -> tuple[float, float, float]:
+        """Deflection [m], velocity [m/s] and acceleration [m/s²] at the sensor, downward."""
+        dofs, n = self._sensor
+        return (float(n @ state.u[dofs]), float(n @ state.v[dofs]), float(n @ state.a[dofs]))
+
+    def deflection_at(self, state: BridgeState, x_m) -> np.ndarray:
+        """Beam deflection [m] (no profile) at positions ``x_m`` on the span."""
+        dofs, n, _, _ = self.mesh.interpolation(x_m)
+        return (n * state.u[dofs]).sum(axis=1)
+
+    # -- checks and modal data -------------------------------------------
+    def check_passing(self, speed_m_s: float) -> None:
+        """Refuse a step in which a load would cross more than one element."""
+        travel = abs(speed_m_s) * self.h
+        if travel > self.mesh.element_length_m:
+            raise BridgeParameterError(
+                "time_step_s", self.h,
+                f"is too coarse: at {speed_m_s:.4g} m/s a load travels {travel:.4g} m per step, "
+                f"more than one element ({self.mesh.element_length_m:.4g} m)")
+
+    def natural_frequencies_hz(self, count: int = 5) -> np.ndarray:
+        """The lowest ``count`` undamped natural frequencies of the FE model [Hz]."""
+        values = eigh(self.K.toarray(), self.M.toarray(), eigvals_only=True,
+                      subset_by_index=[0, min(count, self.n_dofs) - 1])
+        return np.sqrt(np.maximum(values, 0.0)) / (2.0 * math.pi)
+
+
+def _check_finite(name: str, values: np.ndarray) -> None:
+    if not np.all(np.isfinite(values)):
+        bad = values[~np.isfinite(values)].ravel()[0]
+        raise BridgeInputError(name, float(bad), "is not finite")

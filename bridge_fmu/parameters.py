@@ -1,0 +1,166 @@
+"""Span parameters (SI units) and the named presets of the reference study.
+
+Only relative imports are used inside this package: ``build.py`` bundles it
+into the bridge FMU under a name unique to that FMU, so that two FMUs loaded
+in one process never share a module name.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, fields, replace
+
+from .errors import BridgeParameterError
+
+
+@dataclass(frozen=True)
+class BridgeParameters:
+    """A simply supported span on optional elastic bearings.
+
+    Attributes
+    ----------
+    span_m : float
+        Distance between the two supports [m].
+    mass_per_m_kg_m : float
+        Mass per unit length of span and track [kg/m].
+    bending_stiffness_N_m2 : float
+        Bending stiffness EI [N·m²].
+    damping_ratio : float
+        First-mode damping ratio ξ1 [-] as measured.
+    damping_frequency_hz : float
+        Measured first natural frequency f1 at which ξ1 was identified [Hz];
+        the stiffness-proportional coefficient is b = ξ1 / (π·f1) [s].
+    n_elements : int
+        Number of Hermite beam elements over the span [-].
+    support_stiffness_N_per_m : float
+        Vertical stiffness of each bearing [N/m]; ``math.inf`` (the default)
+        means rigid supports, i.e. a simply supported beam.
+    sensor_x_m : float or None
+        Position of the sensor from the entry support [m]; None = mid-span.
+    name : str
+        Label used in reports.
+    """
+
+    span_m: float
+    mass_per_m_kg_m: float
+    bending_stiffness_N_m2: float
+    damping_ratio: float
+    damping_frequency_hz: float
+    n_elements: int = 40
+    support_stiffness_N_per_m: float = math.inf
+    sensor_x_m: float | None = None
+    name: str = "custom"
+
+    def __post_init__(self) -> None:
+        positive = ("span_m", "mass_per_m_kg_m", "bending_stiffness_N_m2",
+                    "damping_frequency_hz", "support_stiffness_N_per_m")
+        for key in positive:
+            value = getattr(self, key)
+            if not _is_real(value) or not value > 0.0 or math.isnan(value):
+                raise BridgeParameterError(key, value, "must be a positive number")
+            if key != "support_stiffness_N_per_m" and math.isinf(value):
+                raise BridgeParameterError(key, value, "must be finite")
+        if not _is_real(self.damping_ratio) or not 0.0 <= self.damping_ratio < 1.0:
+            raise BridgeParameterError("damping_ratio", self.damping_ratio,
+                                       "must lie in [0, 1)")
+        if (isinstance(self.n_elements, bool) or not isinstance(self.n_elements, int)
+                or self.n_elements < 2):
+            raise BridgeParameterError("n_elements", self.n_elements,
+                                       "must be an integer >= 2")
+        if self.sensor_x_m is not None:
+            if not _is_real(self.sensor_x_m) or not 0.0 <= self.sensor_x_m <= self.span_m:
+                raise BridgeParameterError(
+                    "sensor_x_m", self.sensor_x_m,
+                    f"must lie on the span, in [0, {self.span_m}] m")
+
+    @property
+    def sensor_position_m(self) -> float:
+        """Sensor position from the entry support [m] (mid-span by default)."""
+        return 0.5 * self.span_m if self.sensor_x_m is None else float(self.sensor_x_m)
+
+    @property
+    def stiffness_damping_s(self) -> float:
+        """Stiffness-proportional damping coefficient b = ξ1/(π·f1) [s]."""
+        return self.damping_ratio / (math.pi * self.damping_frequency_hz)
+
+    @property
+    def element_length_m(self) -> float:
+        return self.span_m / self.n_elements
+
+    @property
+    def rigid_supports(self) -> bool:
+        return math.isinf(self.support_stiffness_N_per_m)
+
+    def analytic_frequency_hz(self, mode: int = 1) -> float:
+        """Natural frequency of mode n of the simply supported Euler–Bernoulli beam [Hz]."""
+        return (mode * math.pi / self.span_m) ** 2 * math.sqrt(
+            self.bending_stiffness_N_m2 / self.mass_per_m_kg_m) / (2.0 * math.pi)
+
+    def with_overrides(self, **overrides) -> "BridgeParameters":
+        """A copy with some fields replaced; unknown keys are an error."""
+        known = {f.name for f in fields(self)}
+        unknown = sorted(set(overrides) - known)
+        if unknown:
+            raise BridgeParameterError(unknown[0], overrides[unknown[0]],
+                                       f"is not a span parameter (known: {sorted(known)})")
+        return replace(self, **overrides)
+
+
+def _is_real(value) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool)
+
+
+@dataclass(frozen=True)
+class BridgePreset:
+    """A named span of the reference study with its study settings and sources."""
+
+    parameters: BridgeParameters
+    time_step_s: float
+    lowpass_hz: float
+    measured_f1_hz: float
+    study_fe_f1_hz: float
+    study_b_s: float
+    sources: dict = field(default_factory=dict)
+
+
+PRESETS: dict[str, BridgePreset] = {
+    "KO30": BridgePreset(
+        parameters=BridgeParameters(
+            name="KO30", span_m=30.0, mass_per_m_kg_m=3000.0,
+            bending_stiffness_N_m2=1.6231e10, damping_ratio=0.0117,
+            damping_frequency_hz=4.07, n_elements=40),
+        time_step_s=0.004, lowpass_hz=30.0, measured_f1_hz=4.07,
+        study_fe_f1_hz=4.06, study_b_s=9.150e-4,
+        sources={
+            "span_m": "reference study",
+            "mass_per_m_kg_m": "assumed (not given by the study)",
+            "bending_stiffness_N_m2": "chosen so that the FE f1 is the study's 4.06 Hz",
+            "damping_ratio": "reference study, measured at f1 = 4.07 Hz",
+            "n_elements": "project choice (converged f1 within 1e-6)",
+            "time_step_s": "reference study",
+            "lowpass_hz": "reference study",
+        }),
+    "Radunia": BridgePreset(
+        parameters=BridgeParameters(
+            name="Radunia", span_m=10.24, mass_per_m_kg_m=2000.0,
+            bending_stiffness_N_m2=4.278e9, damping_ratio=0.0104,
+            damping_frequency_hz=22.18, n_elements=40),
+        time_step_s=0.002, lowpass_hz=35.0, measured_f1_hz=22.18,
+        study_fe_f1_hz=21.91, study_b_s=1.492e-4,
+        sources={
+            "span_m": "reference study",
+            "mass_per_m_kg_m": "assumed (not given by the study)",
+            "bending_stiffness_N_m2": "chosen so that the FE f1 is the study's 21.91 Hz",
+            "damping_ratio": "reference study, measured at f1 = 22.18 Hz",
+            "n_elements": "project choice (converged f1 within 1e-6)",
+            "time_step_s": "reference study",
+            "lowpass_hz": "reference study",
+        }),
+}
+
+
+def bridge_preset(name: str) -> BridgePreset:
+    """The preset called ``name`` (case-insensitive); unknown names are an error."""
+    for key, preset in PRESETS.items():
+        if key.lower() == str(name).lower():
+            return preset
+    raise BridgeParameterError("bridge preset", name, f"is unknown (known: {sorted(PRESETS)})")

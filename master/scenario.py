@@ -1,0 +1,220 @@
+"""Scenarios: a span, a train, a speed, a load model and the time grid.
+
+A scenario comes from preset flags (:func:`scenario_from_presets`) or from a
+TOML file (:func:`load_scenario`); both give the same frozen
+:class:`Scenario`, validated before anything runs.  TOML keys are listed in
+the README ("Defining a scenario").
+
+Time axis: t = 0 when the first axle is at the start of the approach,
+x = −approach_m; the first axle reaches the entry support at
+t = approach_m / speed.
+"""
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import dataclass, fields, replace
+from pathlib import Path
+
+import numpy as np
+
+from bridge_fmu import BridgeParameters, bridge_preset
+from bridge_fmu.errors import BridgeError
+from bridge_fmu.model import NewmarkScheme
+from vehicle_fmu import LOAD_MODELS, CarParameters, Train, en57_car
+from vehicle_fmu.errors import VehicleError
+
+from .errors import ScenarioError
+
+DEFAULT_APPROACH_M = 10.0
+DEFAULT_FREE_VIBRATION_S = 2.0
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """Everything one passage needs (SI units)."""
+
+    bridge: BridgeParameters
+    train: Train
+    speed_m_s: float
+    model: str
+    time_step_s: float
+    approach_m: float = DEFAULT_APPROACH_M
+    free_vibration_s: float = DEFAULT_FREE_VIBRATION_S
+    lowpass_hz: float = 30.0
+    newmark: NewmarkScheme = NewmarkScheme()
+    name: str = "scenario"
+
+    def __post_init__(self):
+        _positive("run speed_m_s", self.speed_m_s)
+        _positive("run time_step_s", self.time_step_s)
+        _positive("run lowpass_hz", self.lowpass_hz)
+        _non_negative("run approach_m", self.approach_m)
+        _non_negative("run free_vibration_s", self.free_vibration_s)
+        if self.model not in LOAD_MODELS:
+            raise ScenarioError("run model", self.model, f"is unknown (known: {sorted(LOAD_MODELS)})")
+        travel = self.speed_m_s * self.time_step_s
+        if travel > self.bridge.element_length_m:
+            raise ScenarioError(
+                "run time_step_s", self.time_step_s,
+                f"is too coarse for the element passing: at {self.speed_m_s:.4g} m/s a load "
+                f"moves {travel:.4g} m per step, more than one element "
+                f"({self.bridge.element_length_m:.4g} m)")
+
+    # -- derived time grid --------------------------------------------------
+    @property
+    def speed_kmh(self) -> float:
+        return self.speed_m_s * 3.6
+
+    def axle_offsets_m(self) -> np.ndarray:
+        return self.train.axle_offsets_m()
+
+    def axle_positions_m(self, time_s) -> np.ndarray:
+        """Axle positions [m] at ``time_s`` (scalar → (n_axles,), array → (n_t, n_axles))."""
+        offsets = self.axle_offsets_m()
+        t = np.asarray(time_s, dtype=float)
+        lead = -self.approach_m + self.speed_m_s * t
+        return lead[..., None] - (offsets - offsets[0])
+
+    @property
+    def entry_time_s(self) -> float:
+        """Time the first axle reaches the entry support [s]."""
+        return self.approach_m / self.speed_m_s
+
+    @property
+    def exit_time_s(self) -> float:
+        """Time the last axle leaves the span [s]."""
+        return (self.approach_m + self.train.axle_base_m() + self.bridge.span_m) / self.speed_m_s
+
+    @property
+    def forced_window_s(self) -> float:
+        return self.exit_time_s - self.entry_time_s
+
+    @property
+    def duration_s(self) -> float:
+        return self.exit_time_s + self.free_vibration_s
+
+    @property
+    def n_steps(self) -> int:
+        return int(math.ceil(self.duration_s / self.time_step_s - 1e-9))
+
+    def with_time_step(self, time_step_s: float) -> "Scenario":
+        return replace(self, time_step_s=time_step_s)
+
+    def describe(self) -> str:
+        return (f"{self.bridge.name}/{self.train.composition}/{self.model} at "
+                f"{self.speed_kmh:.4g} km/h, h = {self.time_step_s:g} s")
+
+
+def _positive(where, value):
+    if not isinstance(value, (int, float)) or isinstance(value, bool) \
+            or not math.isfinite(value) or value <= 0:
+        raise ScenarioError(where, value, "must be a positive finite number")
+
+
+def _non_negative(where, value):
+    if not isinstance(value, (int, float)) or isinstance(value, bool) \
+            or not math.isfinite(value) or value < 0:
+        raise ScenarioError(where, value, "must be a non-negative finite number")
+
+
+def scenario_from_presets(bridge: str, composition: str, speed_kmh: float, model: str,
+                          time_step_s: float | None = None, **run) -> Scenario:
+    """A scenario of the named span preset and EN57 composition."""
+    try:
+        preset = bridge_preset(bridge)
+        train = Train.from_composition(composition)
+    except (BridgeError, VehicleError) as exc:
+        raise ScenarioError("preset", f"{bridge}/{composition}", f"is invalid: {exc}") from None
+    _positive("run speed_kmh", speed_kmh)
+    run.setdefault("lowpass_hz", preset.lowpass_hz)
+    return Scenario(bridge=preset.parameters, train=train, speed_m_s=speed_kmh / 3.6, model=model,
+                    time_step_s=preset.time_step_s if time_step_s is None else time_step_s,
+                    name=f"{preset.parameters.name}_{composition}_{model}", **run)
+
+
+_RUN_KEYS = {"speed_kmh", "model", "time_step_s", "approach_m", "free_vibration_s",
+             "lowpass_hz", "newmark_beta", "newmark_gamma", "name"}
+
+
+def load_scenario(path: str | Path, **cli_overrides) -> Scenario:
+    """Read a TOML scenario file; ``cli_overrides`` (non-None) replace ``[run]`` keys."""
+    path = Path(path)
+    try:
+        data = tomllib.loads(path.read_text())
+    except FileNotFoundError:
+        raise ScenarioError("file", str(path), "does not exist") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError("file", str(path), f"is not valid TOML: {exc}") from None
+    return scenario_from_dict(data, source=str(path), **cli_overrides)
+
+
+def scenario_from_dict(data: dict, source: str = "scenario", **cli_overrides) -> Scenario:
+    """Build a scenario from the parsed TOML tables ``bridge``, ``cars``, ``train``, ``run``."""
+    for table in ("bridge", "train", "run"):
+        if not isinstance(data.get(table), dict):
+            raise ScenarioError(f"{source} [{table}]", data.get(table), "is missing or not a table")
+    bridge_tab = dict(data["bridge"])
+    preset_name = bridge_tab.pop("preset", None)
+    span_keys = {f.name for f in fields(BridgeParameters)}
+    unknown = sorted(set(bridge_tab) - span_keys)
+    if unknown:
+        raise ScenarioError(f"{source} [bridge] {unknown[0]}", bridge_tab[unknown[0]],
+                            f"is not a span key (known: preset, {', '.join(sorted(span_keys))})")
+    run = dict(data["run"])
+    for key, value in cli_overrides.items():
+        if value is not None:
+            run[key] = value
+    unknown = sorted(set(run) - _RUN_KEYS)
+    if unknown:
+        raise ScenarioError(f"{source} [run] {unknown[0]}", run[unknown[0]],
+                            f"is not a run key (known: {', '.join(sorted(_RUN_KEYS))})")
+    try:
+        if preset_name is not None:
+            preset = bridge_preset(preset_name)
+            bridge = preset.parameters.with_overrides(**bridge_tab)
+            run.setdefault("time_step_s", preset.time_step_s)
+            run.setdefault("lowpass_hz", preset.lowpass_hz)
+        else:
+            bridge_tab.setdefault("name", Path(source).stem)
+            bridge = BridgeParameters(**bridge_tab)
+        cars = _cars_from_table(data.get("cars", {}), source)
+        composition = data["train"].get("composition")
+        train = Train.from_composition(composition, cars or None)
+    except TypeError as exc:
+        raise ScenarioError(f"{source} [bridge]", bridge_tab, f"is incomplete: {exc}") from None
+    except (BridgeError, VehicleError) as exc:
+        raise ScenarioError(source, "", f"is invalid: {exc}") from None
+    for key in ("speed_kmh", "model", "time_step_s"):
+        if key not in run:
+            raise ScenarioError(f"{source} [run] {key}", None, "is required")
+    _positive(f"{source} [run] speed_kmh", run["speed_kmh"])
+    try:
+        scheme = NewmarkScheme(run.pop("newmark_beta", 0.25), run.pop("newmark_gamma", 0.5))
+    except BridgeError as exc:
+        raise ScenarioError(f"{source} [run]", "newmark", str(exc)) from None
+    speed = run.pop("speed_kmh") / 3.6
+    run.setdefault("name", Path(source).stem)
+    return Scenario(bridge=bridge, train=train, speed_m_s=speed, newmark=scheme, **run)
+
+
+def _cars_from_table(table: dict, source: str) -> dict[str, CarParameters]:
+    """Custom car letters: ``[cars.X]`` with optional ``base = "R"|"S"`` plus overrides."""
+    if not isinstance(table, dict):
+        raise ScenarioError(f"{source} [cars]", table, "must be a table of car letters")
+    cars = {"R": en57_car("R"), "S": en57_car("S")} if table else {}
+    for letter, spec in table.items():
+        if len(letter) != 1 or not isinstance(spec, dict):
+            raise ScenarioError(f"{source} [cars.{letter}]", spec,
+                                "must be a table named by a single letter")
+        spec = dict(spec)
+        base = spec.pop("base", None)
+        if base is not None:
+            cars[letter] = replace(en57_car(base), letter=letter).with_overrides(**spec)
+        else:
+            try:
+                cars[letter] = CarParameters(letter=letter, **spec)
+            except TypeError as exc:
+                raise ScenarioError(f"{source} [cars.{letter}]", spec,
+                                    f"is incomplete: {exc}") from None
+    return cars
