@@ -1,0 +1,133 @@
+"""Command line: ``python -m master <command> ...``.
+
+Commands
+--------
+run         one passage, monolithic or co-simulated, to CSV
+bench       benchmarks that print a table (``bench monolithic``, ``bench cosim``)
+accuracy    co-simulation versus monolithic reference over algorithms and steps
+
+Every vertical quantity written is positive downward.
+"""
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+from pathlib import Path
+
+from .errors import SimulationError, VbiError
+
+log = logging.getLogger(__name__)
+
+COUPLINGS = ("jacobi", "gauss-seidel", "aitken", "iqn-ils", "newton")
+
+
+def _add_scenario_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--scenario", type=Path, help="TOML scenario file (replaces the preset flags)")
+    p.add_argument("--bridge", help="span preset: KO30 or Radunia")
+    p.add_argument("--train", help="composition of R and S cars, first letter leading, e.g. RSSR")
+    p.add_argument("--speed-kmh", type=float, help="train speed [km/h]")
+    p.add_argument("--model", choices=("mf", "mm", "smo", "tmo"), help="load model")
+    p.add_argument("--time-step", type=float, dest="time_step_s",
+                   help="Newmark / communication step [s] (default: the preset's)")
+
+
+def scenario_from_args(args):
+    """The scenario named by ``--scenario FILE`` or by the preset flags."""
+    from .scenario import load_scenario, scenario_from_presets
+    if args.scenario is not None:
+        return load_scenario(args.scenario, speed_kmh=args.speed_kmh, model=args.model,
+                             time_step_s=args.time_step_s)
+    missing = [f"--{n.replace('_', '-')}" for n in ("bridge", "train", "speed_kmh", "model")
+               if getattr(args, n) is None]
+    if missing:
+        raise VbiError(f"give --scenario FILE or all of the preset flags; missing: {', '.join(missing)}")
+    return scenario_from_presets(args.bridge, args.train, args.speed_kmh, args.model,
+                                 args.time_step_s)
+
+
+def _cmd_run(args) -> int:
+    scenario = scenario_from_args(args)
+    if args.solver == "monolithic":
+        from .monolithic import run_monolithic
+        runner = lambda: run_monolithic(scenario)
+    else:
+        from .cosim import run_cosim
+        runner = lambda: run_cosim(scenario, coupling=args.coupling,
+                                   rel_tol=args.rel_tol, abs_tol=args.abs_tol,
+                                   max_iterations=args.max_iterations)
+    try:
+        result = runner()
+    except SimulationError as exc:
+        if exc.partial is not None and args.output is not None:
+            path = exc.partial.write_csv(args.output)
+            print(f"error: {exc}\npartial record written to {path}", file=sys.stderr)
+        raise
+    if args.output is not None:
+        path = result.write_csv(args.output)
+        print(f"wrote {path} ({len(result.time_s)} rows, {scenario.describe()}, "
+              f"{result.metadata.get('wall_time_s', float('nan')):.2f} s)")
+    summary = result.metadata.get("coupling_summary")
+    if summary:
+        print(summary)
+    return 0
+
+
+def _cmd_bench(args) -> int:
+    if args.what == "monolithic":
+        from .bench_monolithic import bench_monolithic
+        print(bench_monolithic(opensees=not args.no_opensees))
+    else:
+        from .bench_cosim import bench_cosim
+        print(bench_cosim())
+    return 0
+
+
+def _cmd_accuracy(args) -> int:
+    from .accuracy import accuracy_main
+    return accuracy_main(args)
+
+
+def create_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="python -m master", description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("-v", "--verbose", action="store_true", help="log at INFO level")
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    run = sub.add_parser("run", help="simulate one passage")
+    _add_scenario_arguments(run)
+    run.add_argument("--solver", choices=("monolithic", "cosim"), default="monolithic")
+    run.add_argument("--coupling", choices=COUPLINGS, default="iqn-ils",
+                     help="co-simulation coupling algorithm (with --solver cosim)")
+    run.add_argument("--rel-tol", type=float, default=1e-10, help="relative interface residual")
+    run.add_argument("--abs-tol", type=float, default=1e-12, help="absolute interface residual")
+    run.add_argument("--max-iterations", type=int, default=50, help="per communication step")
+    run.add_argument("-o", "--output", type=Path, help="CSV file to write")
+    run.set_defaults(execute=_cmd_run)
+
+    bench = sub.add_parser("bench", help="benchmarks that print a table")
+    bench.add_argument("what", choices=("monolithic", "cosim"))
+    bench.add_argument("--no-opensees", action="store_true",
+                       help="skip the OpenSees comparison (bench monolithic)")
+    bench.set_defaults(execute=_cmd_bench)
+
+    acc = sub.add_parser("accuracy", help="co-simulation versus monolithic accuracy table")
+    acc.add_argument("-o", "--output", type=Path, default=Path("results/accuracy"))
+    acc.add_argument("--quick", action="store_true", help="fewer step sizes (smoke run)")
+    acc.set_defaults(execute=_cmd_accuracy)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = create_parser()
+    args = parser.parse_args(argv)
+    logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING,
+                        format="%(levelname)s %(name)s: %(message)s")
+    try:
+        return args.execute(args)
+    except VbiError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    except (ValueError, ArithmeticError) as exc:  # model errors name the parameter and value
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
