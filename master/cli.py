@@ -5,6 +5,8 @@ Commands
 run         one passage, monolithic or co-simulated, to CSV
 bench       benchmarks that print a table (``bench monolithic``, ``bench cosim``)
 accuracy    co-simulation versus monolithic reference over algorithms and steps
+reproduce   the main job: the reference study through the FMUs, figures and report
+sweep       speed sweeps on dask.distributed: resonance diagrams and design checks
 
 Every vertical quantity written is positive downward.
 """
@@ -77,6 +79,9 @@ def _cmd_bench(args) -> int:
     if args.what == "monolithic":
         from .bench_monolithic import bench_monolithic
         print(bench_monolithic(opensees=not args.no_opensees))
+    elif args.what == "sweep":
+        from .bench_sweep import bench_sweep
+        print(bench_sweep())
     else:
         from .bench_cosim import bench_cosim
         print(bench_cosim())
@@ -86,6 +91,14 @@ def _cmd_bench(args) -> int:
 def _cmd_accuracy(args) -> int:
     from .accuracy import accuracy_main
     return accuracy_main(args)
+
+
+def _cmd_reproduce(args) -> int:
+    from .reproduce import reproduce
+    report = reproduce(args.output, fmu_dir=args.fmu_dir, workers=args.workers,
+                       scheduler=args.scheduler, quick=args.quick, coupling=args.coupling)
+    print(f"wrote {report}")
+    return 0
 
 
 def create_parser() -> argparse.ArgumentParser:
@@ -106,7 +119,7 @@ def create_parser() -> argparse.ArgumentParser:
     run.set_defaults(execute=_cmd_run)
 
     bench = sub.add_parser("bench", help="benchmarks that print a table")
-    bench.add_argument("what", choices=("monolithic", "cosim"))
+    bench.add_argument("what", choices=("monolithic", "cosim", "sweep"))
     bench.add_argument("--no-opensees", action="store_true",
                        help="skip the OpenSees comparison (bench monolithic)")
     bench.set_defaults(execute=_cmd_bench)
@@ -115,6 +128,21 @@ def create_parser() -> argparse.ArgumentParser:
     acc.add_argument("-o", "--output", type=Path, default=Path("results/accuracy"))
     acc.add_argument("--quick", action="store_true", help="fewer step sizes (smoke run)")
     acc.set_defaults(execute=_cmd_accuracy)
+
+    rep = sub.add_parser("reproduce", help="the reference study through the FMUs, with report")
+    rep.add_argument("-o", "--output", type=Path, default=Path("results"))
+    rep.add_argument("--fmu-dir", type=Path, default=None,
+                     help="where the built FMUs are (default: fmus/, built if missing or stale)")
+    rep.add_argument("--workers", type=int, default=2, help="local dask worker processes")
+    rep.add_argument("--scheduler", default=None, help="address of an existing dask scheduler")
+    rep.add_argument("--coupling", choices=COUPLINGS[2:], default="iqn-ils",
+                     help="implicit coupling of the co-simulation runs")
+    rep.add_argument("--quick", action="store_true",
+                     help="shortened variant (two models, short free vibration): a smoke run")
+    rep.set_defaults(execute=_cmd_reproduce)
+
+    from .sweep import add_sweep_parser
+    add_sweep_parser(sub)
     return parser
 
 

@@ -135,10 +135,15 @@ def scenario_from_presets(bridge: str, composition: str, speed_kmh: float, model
 
 _RUN_KEYS = {"speed_kmh", "model", "time_step_s", "approach_m", "free_vibration_s",
              "lowpass_hz", "newmark_beta", "newmark_gamma", "name"}
+_TABLES = {"bridge", "cars", "train", "run"}
+_TRAIN_KEYS = {"composition"}
 
 
-def load_scenario(path: str | Path, **cli_overrides) -> Scenario:
-    """Read a TOML scenario file; ``cli_overrides`` (non-None) replace ``[run]`` keys."""
+def load_scenario(path: str | Path, composition: str | None = None, **cli_overrides) -> Scenario:
+    """Read a TOML scenario file; ``cli_overrides`` (non-None) replace ``[run]`` keys.
+
+    ``composition`` (if given) replaces ``[train] composition``.
+    """
     path = Path(path)
     try:
         data = tomllib.loads(path.read_text())
@@ -146,14 +151,24 @@ def load_scenario(path: str | Path, **cli_overrides) -> Scenario:
         raise ScenarioError("file", str(path), "does not exist") from None
     except tomllib.TOMLDecodeError as exc:
         raise ScenarioError("file", str(path), f"is not valid TOML: {exc}") from None
+    if composition is not None and isinstance(data.get("train"), dict):
+        data["train"]["composition"] = composition
     return scenario_from_dict(data, source=str(path), **cli_overrides)
 
 
 def scenario_from_dict(data: dict, source: str = "scenario", **cli_overrides) -> Scenario:
     """Build a scenario from the parsed TOML tables ``bridge``, ``cars``, ``train``, ``run``."""
+    unknown = sorted(set(data) - _TABLES)
+    if unknown:
+        raise ScenarioError(f"{source} [{unknown[0]}]", data[unknown[0]],
+                            f"is not a scenario table (known: {', '.join(sorted(_TABLES))})")
     for table in ("bridge", "train", "run"):
         if not isinstance(data.get(table), dict):
             raise ScenarioError(f"{source} [{table}]", data.get(table), "is missing or not a table")
+    unknown = sorted(set(data["train"]) - _TRAIN_KEYS)
+    if unknown:
+        raise ScenarioError(f"{source} [train] {unknown[0]}", data["train"][unknown[0]],
+                            f"is not a train key (known: {', '.join(sorted(_TRAIN_KEYS))})")
     bridge_tab = dict(data["bridge"])
     preset_name = bridge_tab.pop("preset", None)
     span_keys = {f.name for f in fields(BridgeParameters)}

@@ -1,0 +1,345 @@
+"""``report.md`` of the reproduction: tables, co-simulation check, conclusions.
+
+Every number in the report comes from the runs passed in (the same numbers
+as ``summary.json`` and the CSVs); the study's printed values appear only as
+the comparison column.  Verdicts on the study's conclusions are computed
+from our numbers with the thresholds stated next to each.
+"""
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+
+from bridge_fmu import BridgeModel, bridge_preset
+from vehicle_fmu import EN57_STUDY_TABLE, en57_car
+
+from .figures import MODEL_LABELS
+
+MODELS = tuple(MODEL_LABELS)
+
+# Thresholds used to judge the study's conclusions from our numbers.
+DOUBLE_RANGE = (1.5, 2.5)         # "about double": ratio mm/mf within this range
+MARKED_REDUCTION = 0.8            # "markedly lower": smo below 80 % of mm
+HARDLY_DEPENDS = 0.05             # "hardly depend": spread of max displacement below 5 %
+
+
+def _fmt(x, digits=4):
+    if x is None or (isinstance(x, float) and not math.isfinite(x)):
+        return "–"
+    return f"{x:.{digits}g}"
+
+
+def _pct(x):
+    return "–" if x is None or not math.isfinite(x) else f"{100 * x:+.2f} %"
+
+
+def _table(header: list[str], rows: list[list[str]]) -> str:
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    lines += ["| " + " | ".join(str(c) for c in row) + " |" for row in rows]
+    return "\n".join(lines)
+
+
+def _index(results):
+    out = {}
+    for r in results:
+        c = r["case"]
+        out[(c["bridge"], c["model"], c["solver"], c["role"], c["speed_kmh"])] = r
+    return out
+
+
+def _rel_l2(a, b):
+    return float(np.linalg.norm(a - b) / np.linalg.norm(b))
+
+
+def table1() -> str:
+    rows = []
+    units = {"M": ("body_mass_kg", 1e-3, "t"), "M1": ("sprung_mass_kg", 1e-3, "t"),
+             "M2": ("unsprung_mass_kg", 1e-3, "t"), "Mp": ("passenger_mass_kg", 1e-3, "t"),
+             "k": ("suspension_stiffness_N_per_m", 1e-3, "kN/m"),
+             "k1": ("primary_stiffness_N_per_m", 1e-3, "kN/m"),
+             "c": ("suspension_damping_N_s_per_m", 1e-3, "kN·s/m"),
+             "c1": ("primary_damping_N_s_per_m", 1e-3, "kN·s/m"),
+             "kH": ("hertz_stiffness_N_per_m", 1e-3, "kN/m")}
+    for key, (attr, scale, unit) in units.items():
+        row = [f"{key} [{unit}]"]
+        for letter in ("R", "S"):
+            ours = getattr(en57_car(letter), attr) * scale
+            study = EN57_STUDY_TABLE[letter][key]
+            row += [_fmt(ours, 6), _fmt(study, 6), _pct(ours / study - 1)]
+        rows.append(row)
+    return _table(["quantity", "R ours", "R study", "diff", "S ours", "S study", "diff"], rows)
+
+
+def table2(spans) -> str:
+    rows = []
+    for span in spans:
+        preset = bridge_preset(span)
+        p = preset.parameters
+        model = BridgeModel(p, preset.time_step_s)
+        f = model.natural_frequencies_hz(3)
+        rows.append([span, _fmt(p.span_m), _fmt(p.mass_per_m_kg_m), _fmt(p.bending_stiffness_N_m2),
+                     f"{f[0]:.3f} ({preset.study_fe_f1_hz:g})", f"{f[1]:.2f}", f"{f[2]:.2f}",
+                     _fmt(preset.measured_f1_hz), _fmt(p.damping_ratio),
+                     f"{p.stiffness_damping_s:.4e} ({preset.study_b_s:.4g})"])
+    return _table(["span", "L [m]", "m [kg/m]", "EI [N·m²]", "FE f1 [Hz] (study)",
+                   "FE f2 [Hz]", "FE f3 [Hz]", "measured f1 [Hz]", "ξ1", "b [s] (study)"], rows)
+
+
+def span_table(span, idx, speed) -> str:
+    rows = []
+    for m in MODELS:
+        r = idx.get((span, m, "cosim", "study", speed))
+        if r is None:
+            continue
+        x = r["measures"]
+        rows.append([MODEL_LABELS[m], _fmt(1e3 * x["max_displacement_m"], 5),
+                     _fmt(1e3 * x["quasi_static_max_m"], 5), _fmt(x["dynamic_amplification"], 5),
+                     _fmt(x["rms_acceleration_m_s2"], 4), _fmt(x["peak_acceleration_m_s2"], 4)])
+    return _table(["load model", "max displacement [mm]", "quasi-static max [mm]", "DAF [-]",
+                   "RMS acc. [m/s²]", "peak acc. [m/s²]"], rows)
+
+
+def cosim_check_table(spans, idx, speeds) -> tuple[str, float]:
+    rows, worst = [], 0.0
+    for span in spans:
+        for m in MODELS:
+            co = idx.get((span, m, "cosim", "study", speeds[span]))
+            mono = idx.get((span, m, "monolithic", "study", speeds[span]))
+            if co is None or mono is None:
+                continue
+            dw = _rel_l2(co["displacement_m"], mono["displacement_m"])
+            da = _rel_l2(co["filtered_acceleration_m_s2"], mono["filtered_acceleration_m_s2"])
+            worst = max(worst, dw, da)
+            rows.append([span, MODEL_LABELS[m], f"{dw:.2e}", f"{da:.2e}",
+                         _fmt(co["iterations_per_step"], 3),
+                         f"{co['wall_time_s']:.2f}", f"{mono['wall_time_s']:.2f}"])
+    return _table(["span", "load model", "rel. L2 diff. displacement",
+                   "rel. L2 diff. filtered acc.", "coupling iterations / step",
+                   "co-sim wall [s]", "monolithic wall [s]"], rows), worst
+
+
+def step_table(spans, idx, speeds) -> tuple[str, dict]:
+    rows, changes = [], {}
+    for span in spans:
+        for m in MODELS:
+            ref = idx.get((span, m, "monolithic", "study", speeds[span]))
+            fine = idx.get((span, m, "monolithic", "fine", speeds[span]))
+            if ref is None or fine is None:
+                continue
+            a, b = ref["measures"], fine["measures"]
+            d = {k: a[k] / b[k] - 1 for k in ("max_displacement_m", "dynamic_amplification",
+                                              "rms_acceleration_m_s2", "peak_acceleration_m_s2")}
+            changes[(span, m)] = d
+            rows.append([span, MODEL_LABELS[m], _pct(d["max_displacement_m"]),
+                         _pct(d["dynamic_amplification"]), _pct(d["rms_acceleration_m_s2"]),
+                         _pct(d["peak_acceleration_m_s2"])])
+    return _table(["span", "load model", "max displacement", "DAF", "RMS acc.", "peak acc."],
+                  rows), changes
+
+
+def speed_table(spans, idx, speeds, delta) -> str:
+    rows = []
+    for span in spans:
+        v0 = speeds[span]
+        for m in MODELS:
+            vals = []
+            for v in (v0 - delta, v0, v0 + delta):
+                r = idx.get((span, m, "monolithic", "study" if v == v0 else "speed", v))
+                vals.append(None if r is None else r["measures"]["rms_acceleration_m_s2"])
+            if any(v is None for v in vals):
+                continue
+            rows.append([span, MODEL_LABELS[m]] + [_fmt(v, 4) for v in vals]
+                        + [_pct(vals[0] / vals[1] - 1), _pct(vals[2] / vals[1] - 1)])
+    return _table(["span", "load model", f"RMS acc. at −{delta:g} km/h", "RMS acc. at study speed",
+                   f"RMS acc. at +{delta:g} km/h", "change −", "change +"], rows)
+
+
+def conclusions(spans, idx, speed_of) -> list[tuple[str, list[bool | None], list[str]]]:
+    """Each study conclusion with a per-span verdict; ``speed_of(span)`` picks the runs."""
+    out = []
+
+    def get(span, m):
+        r = idx.get((span, m) + speed_of(span))
+        return None if r is None else r
+
+    def measure(span, m, key):
+        r = get(span, m)
+        return None if r is None else r["measures"][key]
+
+    def free_rms(span, m):
+        r = get(span, m)
+        return None if r is None else r["free_rms_displacement_m"]
+
+    checks = []
+    # (1) moving forces underestimate accelerations
+    v, t = [], []
+    for s in spans:
+        mf = measure(s, "mf", "rms_acceleration_m_s2")
+        others = {m: measure(s, m, "rms_acceleration_m_s2") for m in ("mm", "smo", "tmo")}
+        if mf is None or any(x is None for x in others.values()):
+            v.append(None); t.append(f"{s}: runs missing"); continue
+        below = [m for m, x in others.items() if mf < x]
+        v.append(len(below) == 3)
+        t.append(f"{s}: RMS mf {mf:.4g} m/s² vs mm {others['mm']:.4g}, smo {others['smo']:.4g}, "
+                 f"tmo {others['tmo']:.4g} (mf below: {', '.join(below) or 'none'})")
+    checks.append(("(1) moving forces underestimate accelerations", v, t))
+    # (2) moving masses about double the response level
+    v, t = [], []
+    for s in spans:
+        mm, mf = measure(s, "mm", "rms_acceleration_m_s2"), measure(s, "mf", "rms_acceleration_m_s2")
+        if mm is None or mf is None:
+            v.append(None); t.append(f"{s}: runs missing"); continue
+        ratio = mm / mf
+        v.append(DOUBLE_RANGE[0] <= ratio <= DOUBLE_RANGE[1])
+        t.append(f"{s}: RMS mm / mf = {ratio:.2f} (\"about double\" taken as "
+                 f"{DOUBLE_RANGE[0]}–{DOUBLE_RANGE[1]})")
+    checks.append(("(2) moving masses give about double the response level", v, t))
+    # (3) sprung models stabilise; smo lowers the response markedly
+    v, t = [], []
+    for s in spans:
+        vals = {m: measure(s, m, "rms_acceleration_m_s2") for m in MODELS}
+        if any(x is None for x in vals.values()):
+            v.append(None); t.append(f"{s}: runs missing"); continue
+        ok = (vals["smo"] < vals["mm"] and vals["tmo"] < vals["mm"]
+              and vals["smo"] < MARKED_REDUCTION * vals["mm"]
+              and vals["smo"] <= min(vals["mf"], vals["tmo"]))
+        v.append(ok)
+        t.append(f"{s}: RMS smo {vals['smo']:.4g}, tmo {vals['tmo']:.4g}, mm {vals['mm']:.4g}, "
+                 f"mf {vals['mf']:.4g} m/s² (\"markedly\": smo below {MARKED_REDUCTION:.0%} of mm "
+                 "and the lowest of all)")
+    checks.append(("(3) sprung models stabilise; single-mass oscillators lower the response "
+                   "markedly", v, t))
+    # (4) displacements hardly depend on the load model
+    v, t = [], []
+    for s in spans:
+        vals = [measure(s, m, "max_displacement_m") for m in MODELS]
+        if any(x is None for x in vals):
+            v.append(None); t.append(f"{s}: runs missing"); continue
+        spread = (max(vals) - min(vals)) / min(vals)
+        v.append(spread < HARDLY_DEPENDS)
+        t.append(f"{s}: max displacement spread over the models {100 * spread:.2f} % "
+                 f"(\"hardly\": below {100 * HARDLY_DEPENDS:g} %)")
+    checks.append(("(4) displacements hardly depend on the load model", v, t))
+    # (5) moving masses: larger dynamic displacements and more free vibration
+    v, t = [], []
+    for s in spans:
+        daf = {m: measure(s, m, "dynamic_amplification") for m in MODELS}
+        fr = {m: free_rms(s, m) for m in MODELS}
+        if any(x is None for x in list(daf.values()) + list(fr.values())):
+            v.append(None); t.append(f"{s}: runs missing"); continue
+        ok = max(daf, key=daf.get) == "mm" and max(fr, key=fr.get) == "mm"
+        v.append(ok)
+        t.append(f"{s}: DAF " + ", ".join(f"{m} {daf[m]:.4f}" for m in MODELS)
+                 + "; free-vibration RMS displacement " +
+                 ", ".join(f"{m} {1e3 * fr[m]:.4f} mm" for m in MODELS))
+    checks.append(("(5) moving masses show larger dynamic displacements and more free vibration",
+                   v, t))
+    out.extend(checks)
+    return out
+
+
+def _verdict(flags):
+    if any(f is None for f in flags):
+        return "incomplete"
+    if all(flags):
+        return "agrees"
+    return "partly agrees" if any(flags) else "does not agree"
+
+
+def write_report(results: list[dict], out_dir: Path, figures: dict, coupling: str,
+                 total_wall_s: float, quick: bool = False) -> Path:
+    from .reproduce import SPEED_DELTA_KMH, STUDY_CASES, FINE_FACTOR
+    idx = _index(results)
+    spans = [s for s, *_ in STUDY_CASES if any(k[0] == s for k in idx)]
+    speeds = {s: v for s, _, v, _ in STUDY_CASES}
+    study_windows = {s: w for s, _, _, w in STUDY_CASES}
+    lines = ["# Reproduction of the reference study: railway load models on two steel spans", ""]
+    if quick:
+        lines += ["**Quick variant** (shortened free vibration, fewer models): a smoke run, "
+                  "not the study.", ""]
+    lines += [
+        "All runs: EN57 electric unit, Newmark average acceleration, mid-span sensor. "
+        "Displacement and acceleration are **positive downward**. Acceleration is low-passed "
+        "with a zero-phase 4th-order Butterworth filter applied forward and backward "
+        "(`scipy.signal.sosfiltfilt`), cut-off 30 Hz on KO30 and 35 Hz on Radunia. RMS and "
+        "peak acceleration are taken over the forced-vibration window (first axle on the span "
+        "to last axle off it). The study runs are co-simulations of the built FMUs with "
+        f"`{coupling}` implicit coupling; the monolithic reference runs beside each.", ""]
+    lines += ["## Forced-vibration window", ""]
+    rows = []
+    for s in spans:
+        r = idx.get((s, "mf", "cosim", "study", speeds[s])) or next(
+            x for k, x in idx.items() if k[0] == s)
+        rows.append([s, f"{r['measures']['forced_window_s']:.2f}", f"{study_windows[s]:g}"])
+    lines += [_table(["span", "ours [s]", "study [s]"], rows), "",
+              "The difference comes from the car geometry, which the study does not give "
+              "(assumed: R 21.55 m, S 21.87 m over couplers, pivots 15.0 m, wheelbase 2.5 m).", ""]
+    lines += ["## Table 1: EN57 parameters, derived by the code vs the study", "", table1(), "",
+              "k, c from the car-body mode f = 2.03 Hz, ξ = 0.0497: k_i = (2πf)²·M_i/8, "
+              "c_i = ξ·2·M_i·2πf/8; k_H linearised Hertz at the static wheel load (M + Mp)·g/8.",
+              ""]
+    lines += ["## Table 2: span modal parameters", "", table2(spans), "",
+              "b = ξ1/(π·f1) with the measured f1; C = b·K.", ""]
+    for s in spans:
+        lines += [f"## {s}: response per load model (co-simulation, study step)", "",
+                  span_table(s, idx, speeds[s]), ""]
+        key = f"time_{s}"
+        if key in figures:
+            lines += [f"![{s} time histories]({Path(figures[key]).name})", ""]
+    if "rms" in figures:
+        lines += [f"![RMS acceleration]({Path(figures['rms']).name})", ""]
+    table, worst = cosim_check_table(spans, idx, speeds)
+    lines += ["## Co-simulation versus monolithic reference", "", table, "",
+              f"Largest relative L2 difference: {worst:.2e}.", ""]
+    lines += ["## The study's conclusions, checked with our numbers", "",
+              "The study compares its models with measurements we do not have; here the "
+              "models are compared with each other only. Nothing was tuned to agree.", ""]
+    concl = conclusions(spans, idx, lambda s: ("cosim", "study", speeds[s]))
+    for title, flags, texts in concl:
+        lines += [f"**{title}: {_verdict(flags)}.**", ""] + [f"- {t}" for t in texts] + [""]
+    lines += [_disagreement_notes(concl), ""]
+    table, changes = step_table(spans, idx, speeds)
+    lines += [f"## Time discretisation: study step vs one {FINE_FACTOR}th of it", "",
+              "Relative change of each quantity at the study step with respect to the run at "
+              f"h/{FINE_FACTOR} (monolithic reference).", "", table, ""]
+    if changes:
+        worst_key = max(changes, key=lambda k: abs(changes[k]["rms_acceleration_m_s2"]))
+        lines += [f"Largest RMS-acceleration change: {worst_key[0]} {MODEL_LABELS[worst_key[1]]}, "
+                  f"{_pct(changes[worst_key]['rms_acceleration_m_s2'])}.", ""]
+        fine_concl = conclusions(spans, idx, lambda s: ("monolithic", "fine", speeds[s]))
+        lines += ["Conclusions re-checked at the fine step: " + "; ".join(
+            f"{title.split(')')[0]}) {_verdict(flags)}" for title, flags, _ in fine_concl) + ".", ""]
+    lines += [f"## Speed sensitivity (±{SPEED_DELTA_KMH:g} km/h, monolithic, study step)", "",
+              speed_table(spans, idx, speeds, SPEED_DELTA_KMH), ""]
+    survive = []
+    for delta in (-SPEED_DELTA_KMH, SPEED_DELTA_KMH):
+        survive.append(conclusions(spans, idx, lambda s, d=delta: ("monolithic", "speed",
+                                                                   speeds[s] + d)))
+    base = conclusions(spans, idx, lambda s: ("monolithic", "study", speeds[s]))
+    rows = []
+    for i, (title, flags, _) in enumerate(base):
+        rows.append([title, _verdict(flags), _verdict(survive[0][i][1]),
+                     _verdict(survive[1][i][1])])
+    lines += [_table(["conclusion", "study speed", f"−{SPEED_DELTA_KMH:g} km/h",
+                      f"+{SPEED_DELTA_KMH:g} km/h"], rows), ""]
+    lines += ["## Run times", "", _table(
+        ["run", "wall time [s]"],
+        [[r["key"], f"{r['wall_time_s']:.2f}"] for r in results]), "",
+        f"Whole command: {total_wall_s:.1f} s.", ""]
+    path = out_dir / "report.md"
+    path.write_text("\n".join(lines))
+    return path
+
+
+def _disagreement_notes(concl) -> str:
+    failing = [title for title, flags, _ in concl if flags and not all(f for f in flags if f is not None)]
+    if not failing:
+        return "All five conclusions hold for both spans in our runs."
+    return ("Where our numbers disagree (" + "; ".join(failing) + "), the likely reasons: the "
+            "model has no track irregularity and no wheel defects, which in the field excite the "
+            "vehicle and make the contact-force fluctuation (and hence the difference between "
+            "load models) larger; the span masses are assumed; and near a resonance flank the "
+            "ranking can change with small speed or frequency shifts (see the sensitivity "
+            "tables below).")

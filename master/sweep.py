@@ -1,0 +1,276 @@
+"""Speed sweeps: every span × composition × load model × speed, on dask.distributed.
+
+``python -m master sweep`` fans the runs out over worker *processes* (the
+Python FMUs share one interpreter lock inside a process), writes one CSV row
+per run as soon as it finishes — so an interrupted sweep resumes where it
+stopped — and records a failed run with its error while the others go on.
+Figures: dynamic amplification and peak deck acceleration versus speed, one
+curve per load model, with resonance speeds v_i = f1·d/i and the EN 1990
+Annex A2 deck-acceleration limits.
+"""
+from __future__ import annotations
+
+import csv
+import logging
+import math
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .analysis import passage_measures
+from .errors import ScenarioError, VbiError
+from .scenario import Scenario, load_scenario, scenario_from_presets
+
+log = logging.getLogger(__name__)
+
+# EN 1990 Annex A2 (A2.4.4.2.1): peak deck acceleration limits [m/s²].
+EN1990_LIMIT_BALLASTED_M_S2 = 3.5
+EN1990_LIMIT_DIRECT_FASTENING_M_S2 = 5.0
+
+COLUMNS = ("span", "composition", "model", "speed_kmh", "solver", "max_displacement_m",
+           "quasi_static_max_m", "dynamic_amplification", "peak_acceleration_m_s2",
+           "rms_acceleration_m_s2", "run_time_s", "status", "error")
+KEY_COLUMNS = ("span", "composition", "model", "speed_kmh", "solver")
+
+
+@dataclass(frozen=True)
+class SweepRun:
+    """One run of a sweep. ``span`` is a preset name or a scenario TOML path."""
+
+    span: str
+    composition: str
+    model: str
+    speed_kmh: float
+    solver: str = "monolithic"
+    coupling: str = "iqn-ils"
+
+    @property
+    def key(self) -> tuple:
+        return (self.span, self.composition, self.model, _speed_text(self.speed_kmh), self.solver)
+
+    def scenario(self) -> Scenario:
+        if Path(self.span).suffix == ".toml":
+            return load_scenario(self.span, speed_kmh=self.speed_kmh, model=self.model,
+                                 composition=self.composition)
+        return scenario_from_presets(self.span, self.composition, self.speed_kmh, self.model)
+
+
+def _speed_text(speed_kmh: float) -> str:
+    return f"{float(speed_kmh):.6g}"
+
+
+def parse_speeds(text: str) -> list[float]:
+    """``"10:200:2"`` (start:stop:step, inclusive, km/h) or ``"20,30,45.5"``."""
+    try:
+        if ":" in text:
+            start, stop, step = (float(p) for p in text.split(":"))
+            if step <= 0 or stop < start:
+                raise ValueError
+            n = int(math.floor((stop - start) / step + 1e-9)) + 1
+            speeds = [round(start + i * step, 9) for i in range(n)]
+        else:
+            speeds = [float(p) for p in text.split(",") if p.strip()]
+    except ValueError:
+        raise ScenarioError("sweep --speeds", text,
+                            "must be start:stop:step with step > 0 and stop >= start, "
+                            "or a comma-separated list, in km/h") from None
+    if not speeds or any(not math.isfinite(v) or v <= 0 for v in speeds):
+        raise ScenarioError("sweep --speeds", text, "must give positive speeds in km/h")
+    return speeds
+
+
+def sweep_runs(spans, compositions, models, speeds, solver="monolithic",
+               coupling="iqn-ils") -> list[SweepRun]:
+    return [SweepRun(s, c, m, v, solver, coupling)
+            for s in spans for c in compositions for m in models for v in speeds]
+
+
+def execute_run(run: SweepRun, fmu_dir: str | None = None) -> dict:
+    """Run one passage and return its table row; an exception becomes a failed row."""
+    start = time.perf_counter()
+    row = dict(span=run.span, composition=run.composition, model=run.model,
+               speed_kmh=_speed_text(run.speed_kmh), solver=run.solver)
+    try:
+        scenario = run.scenario()
+        if run.solver == "monolithic":
+            from .monolithic import run_monolithic
+            result = run_monolithic(scenario, progress=False)
+        else:
+            from .cosim import run_cosim
+            result = run_cosim(scenario, coupling=run.coupling, fmu_dir=fmu_dir, progress=False)
+        m, _ = passage_measures(scenario, result.time_s, result.displacement_m,
+                                result.acceleration_m_s2)
+        row.update({k: f"{v:.9g}" for k, v in asdict(m).items() if k != "forced_window_s"},
+                   status="ok", error="")
+    except Exception as exc:  # recorded in the table; the sweep goes on
+        log.warning("sweep run %s failed: %s", run.key, exc)
+        row.update({k: "" for k in COLUMNS if k not in row}, status="failed",
+                   error=f"{type(exc).__name__}: {exc}".replace("\n", " "))
+    row["run_time_s"] = f"{time.perf_counter() - start:.4f}"
+    return row
+
+
+class ResultTable:
+    """The sweep's CSV, appended row by row and read back for resuming."""
+
+    def __init__(self, path: Path):
+        self.path = Path(path)
+
+    def read(self) -> list[dict]:
+        """Complete rows already on disk; a torn last line (interrupted write) is dropped."""
+        if not self.path.exists():
+            return []
+        with self.path.open(newline="") as fh:
+            reader = csv.DictReader(fh)
+            if reader.fieldnames is None:
+                return []
+            if tuple(reader.fieldnames) != COLUMNS:
+                raise VbiError(f"sweep table {self.path} has columns {reader.fieldnames}, "
+                               f"expected {list(COLUMNS)}: use another --output")
+            rows = [r for r in reader
+                    if None not in r.values() and r.get("status") in ("ok", "failed")]
+        return rows
+
+    def rewrite(self, rows: list[dict]) -> None:
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        with self.path.open("w", newline="") as fh:
+            writer = csv.DictWriter(fh, fieldnames=COLUMNS)
+            writer.writeheader()
+            writer.writerows(rows)
+
+    def append(self, row: dict) -> None:
+        with self.path.open("a", newline="") as fh:
+            csv.DictWriter(fh, fieldnames=COLUMNS).writerow(row)
+            fh.flush()
+
+
+def run_sweep(runs: list[SweepRun], table_path: Path, workers: int = 2,
+              scheduler: str | None = None, retry_failed: bool = False,
+              progress: bool | None = None, fmu_dir: str | None = None) -> list[dict]:
+    """Run what the table does not hold yet; returns every row for ``runs``."""
+    from dask.distributed import as_completed
+    from .cluster import dask_client
+    from .progress import progress_bar
+
+    table = ResultTable(table_path)
+    done = {tuple(r[k] for k in KEY_COLUMNS): r for r in table.read()}
+    if retry_failed:
+        done = {k: r for k, r in done.items() if r["status"] == "ok"}
+    table.rewrite(list(done.values()))
+    todo = [r for r in runs if r.key not in done]
+    log.info("sweep: %d runs, %d already in %s, %d to do", len(runs), len(runs) - len(todo),
+             table_path, len(todo))
+    if todo:
+        with dask_client(workers, scheduler) as client:
+            futures = client.map(execute_run, todo, fmu_dir=fmu_dir, pure=False)
+            for fut in progress_bar(as_completed(futures), enabled=progress, total=len(todo),
+                                    desc="sweep"):
+                row = fut.result()  # execute_run never raises: failures are rows
+                table.append(row)
+                done[tuple(row[k] for k in KEY_COLUMNS)] = row
+    return [done[r.key] for r in runs]
+
+
+def resonance_speeds_kmh(scenario: Scenario, max_speed_kmh: float, orders=(1, 2, 3, 4)):
+    """v_i = f1·d/i [km/h] with f1 the FE first frequency and d the regular car length."""
+    from bridge_fmu import BridgeModel
+    f1 = BridgeModel(scenario.bridge, scenario.time_step_s).natural_frequencies_hz(1)[0]
+    d = float(np.median([c.length_m for c in scenario.train.cars]))
+    return [(i, 3.6 * f1 * d / i) for i in orders if 3.6 * f1 * d / i <= max_speed_kmh], f1, d
+
+
+def write_sweep_figures(rows: list[dict], out_dir: Path) -> list[Path]:
+    """One figure per span × composition: DAF and peak acceleration vs speed."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from .figures import MODEL_COLOURS, MODEL_LABELS
+
+    out_dir.mkdir(parents=True, exist_ok=True)
+    paths = []
+    groups = {}
+    for r in rows:
+        groups.setdefault((r["span"], r["composition"]), []).append(r)
+    for (span, comp), group in groups.items():
+        ok = [r for r in group if r["status"] == "ok"]
+        if not ok:
+            continue
+        speeds_all = [float(r["speed_kmh"]) for r in group]
+        fig, (ax_d, ax_a) = plt.subplots(2, 1, figsize=(9, 7), sharex=True)
+        for model in MODEL_LABELS:
+            pts = sorted((float(r["speed_kmh"]), float(r["dynamic_amplification"]),
+                          float(r["peak_acceleration_m_s2"])) for r in ok if r["model"] == model)
+            if not pts:
+                continue
+            v, daf, acc = (np.array(x) for x in zip(*pts))
+            kw = dict(color=MODEL_COLOURS[model], label=MODEL_LABELS[model], lw=1.2, marker=".")
+            ax_d.plot(v, daf, **kw)
+            ax_a.plot(v, acc, **kw)
+        failed = [r for r in group if r["status"] != "ok"]
+        sc = SweepRun(span, comp, ok[0]["model"], float(ok[0]["speed_kmh"])).scenario()
+        res, f1, d = resonance_speeds_kmh(sc, max(speeds_all))
+        for i, v in res:
+            if v >= min(speeds_all):
+                for ax in (ax_d, ax_a):
+                    ax.axvline(v, color="0.5", ls=":", lw=1)
+                ax_d.text(v, ax_d.get_ylim()[1], f" f1·d/{i}", rotation=90, va="top", fontsize=7)
+        ax_a.axhline(EN1990_LIMIT_BALLASTED_M_S2, color="tab:orange", ls="--", lw=1,
+                     label="EN 1990 A2 limit, ballasted track (3.5 m/s²)")
+        ax_a.axhline(EN1990_LIMIT_DIRECT_FASTENING_M_S2, color="tab:red", ls="--", lw=1,
+                     label="EN 1990 A2 limit, direct fastening (5 m/s²)")
+        ax_d.set_ylabel("dynamic amplification\nmax w / quasi-static max w [-]")
+        ax_a.set_ylabel(f"peak deck acceleration [m/s²]\nlow-pass {sc.lowpass_hz:g} Hz, "
+                        "forced window")
+        ax_a.set_xlabel("speed [km/h]")
+        title = (f"{Path(span).stem}, {comp}: f1 = {f1:.2f} Hz, d = {d:.2f} m"
+                 + (f" ({len(failed)} failed runs not shown)" if failed else ""))
+        ax_d.set_title(title)
+        for ax in (ax_d, ax_a):
+            ax.grid(True, lw=0.3)
+        ax_d.legend(fontsize=8)
+        ax_a.legend(fontsize=7, loc="upper left")
+        fig.tight_layout()
+        path = out_dir / f"sweep_{Path(span).stem}_{comp}.png"
+        fig.savefig(path, dpi=130)
+        plt.close(fig)
+        paths.append(path)
+    return paths
+
+
+def sweep_main(args) -> int:
+    spans = [s.strip() for s in args.spans.split(",") if s.strip()]
+    compositions = [c.strip() for c in args.compositions.split(",") if c.strip()]
+    models = [m.strip() for m in args.models.split(",") if m.strip()]
+    speeds = parse_speeds(args.speeds)
+    runs = sweep_runs(spans, compositions, models, speeds, args.solver, args.coupling)
+    for run in {(r.span, r.composition, r.model): r for r in runs}.values():
+        run.scenario()  # validate every span/composition/model before anything runs
+    out = Path(args.output)
+    table = out / "sweep.csv"
+    start = time.perf_counter()
+    rows = run_sweep(runs, table, workers=args.workers, scheduler=args.scheduler,
+                     retry_failed=args.retry_failed, fmu_dir=args.fmu_dir)
+    figures = write_sweep_figures(rows, out)
+    failed = sum(r["status"] != "ok" for r in rows)
+    print(f"{len(rows)} runs ({failed} failed) in {table}; "
+          f"{time.perf_counter() - start:.1f} s; figures: {', '.join(str(p) for p in figures)}")
+    return 1 if failed else 0
+
+
+def add_sweep_parser(sub) -> None:
+    p = sub.add_parser("sweep", help="speed sweep over spans, compositions and load models")
+    p.add_argument("--spans", default="KO30,Radunia",
+                   help="comma-separated span presets or scenario TOML files")
+    p.add_argument("--compositions", default="RSSR", help="comma-separated, e.g. RSSR,RSR")
+    p.add_argument("--models", default="mf,mm,smo,tmo")
+    p.add_argument("--speeds", default="20:200:5", help="km/h: start:stop:step or a list")
+    p.add_argument("--solver", choices=("monolithic", "cosim"), default="monolithic")
+    p.add_argument("--coupling", default="iqn-ils", help="with --solver cosim")
+    p.add_argument("--fmu-dir", default=None, help="built FMUs (with --solver cosim)")
+    p.add_argument("--workers", type=int, default=2, help="local dask worker processes")
+    p.add_argument("--scheduler", default=None, help="address of an existing dask scheduler")
+    p.add_argument("--retry-failed", action="store_true", help="rerun runs recorded as failed")
+    p.add_argument("-o", "--output", type=Path, default=Path("results/sweep"))
+    p.set_defaults(execute=sweep_main)

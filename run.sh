@@ -1,0 +1,8 @@
+#!/usr/bin/env bash
+# Sets up .venv and runs the main job: the reference study through the FMUs.
+# Extra arguments go to `python -m master reproduce` (default output: results/).
+set -euo pipefail
+cd "$(dirname "$0")"
+source .ci/setup requirements.txt
+if [ "$#" -eq 0 ]; then set -- -o results; fi
+exec .venv/bin/python -m master reproduce "$@"
