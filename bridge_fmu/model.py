@@ -208,11 +208,22 @@ class BridgeModel:
         span the ground is rigid and only the profile remains.
         """
         x = np.atleast_1d(np.asarray(x_m, dtype=float))
-        xdot = np.broadcast_to(np.asarray(speed_m_s, dtype=float), x.shape)
         dofs, n, dn, _ = self.mesh.interpolation(x)
-        w = (n * state.u[dofs]).sum(axis=1) + self.profile.elevation_m(x)
-        slope = (dn * state.u[dofs]).sum(axis=1) + self.profile.slope(x)
-        v = (n * state.v[dofs]).sum(axis=1) + xdot * slope
+        return self.rail_response_interpolated(state, dofs, n, dn, self.profile.elevation_m(x),
+                                               self.profile.slope(x), speed_m_s)
+
+    @staticmethod
+    def rail_response_interpolated(state: BridgeState, dofs, n, dn, r_m, slope, speed_m_s
+                                   ) -> RailResponse:
+        """:meth:`rail_response` from interpolation data computed beforehand.
+
+        ``dofs``, ``n``, ``dn`` as returned by ``mesh.interpolation``; ``r_m`` and
+        ``slope`` the rail profile and its slope at the contact points.
+        """
+        u_at = state.u[dofs]
+        w = (n * u_at).sum(axis=1) + r_m
+        total_slope = (dn * u_at).sum(axis=1) + slope
+        v = (n * state.v[dofs]).sum(axis=1) + np.asarray(speed_m_s, dtype=float) * total_slope
         return RailResponse(w, v)
 
     def sensor(self, state: BridgeState) -> tuple[float, float, float]:
