@@ -83,6 +83,20 @@ class BridgeState:
 
 
 @dataclass(frozen=True)
+class ContactPoints:
+    """Contact positions x [m] with their reduced DOFs (k, 4), Hermite weights n
+    (k, 4) and x-derivatives dn [1/m] (zero off the span), rail profile r_m [m]
+    and its slope [-]."""
+
+    x: np.ndarray
+    dofs: np.ndarray
+    n: np.ndarray
+    dn: np.ndarray
+    r_m: np.ndarray
+    slope: np.ndarray
+
+
+@dataclass(frozen=True)
 class RailResponse:
     """Rail elevation under moving contact points, positive downward.
 
@@ -129,6 +143,7 @@ class BridgeModel:
                                        "is not positive definite (check the parameters)")
         dofs, n, _, _ = self.mesh.interpolation([params.sensor_position_m])
         self._sensor = (dofs[0], n[0])
+        self._points: ContactPoints | None = None
 
     # -- linear algebra -------------------------------------------------
     @property
@@ -175,15 +190,30 @@ class BridgeModel:
         return BridgeState(u_new, v_new, a_new)
 
     # -- loads and responses --------------------------------------------
+    def contact_points(self, x_m: np.ndarray) -> ContactPoints:
+        """Interpolation data and rail profile at positions ``x_m`` [m].
+
+        The last result is cached: an iterative coupling repeats a step with
+        the same (prescribed) positions and only new forces.
+        """
+        x = np.atleast_1d(np.asarray(x_m, dtype=float))
+        cached = self._points
+        if cached is not None and cached.x.shape == x.shape and np.array_equal(cached.x, x):
+            return cached
+        dofs, n, dn, _ = self.mesh.interpolation(x)
+        points = ContactPoints(x.copy(), dofs, n, dn, np.asarray(self.profile.elevation_m(x), float),
+                               np.asarray(self.profile.slope(x), float))
+        self._points = points
+        return points
+
     def load_vector(self, x_m: np.ndarray, force_N: np.ndarray) -> np.ndarray:
         """Consistent nodal loads of point forces ``force_N`` [N, downward] at ``x_m`` [m].
 
         Forces off the span (approach, exit) do not load the beam.
         """
-        dofs, n, _, _ = self.mesh.interpolation(x_m)
-        f = np.zeros(self.n_dofs)
-        np.add.at(f, dofs.ravel(), (n * np.asarray(force_N, dtype=float)[:, None]).ravel())
-        return f
+        p = self.contact_points(x_m)
+        return np.bincount(p.dofs.ravel(), (p.n * np.asarray(force_N, dtype=float)[:, None]).ravel(),
+                           minlength=self.n_dofs)
 
     def step(self, state: BridgeState, x_m: np.ndarray, force_N: np.ndarray,
              time_s: float = math.nan) -> BridgeState:
@@ -207,10 +237,8 @@ class BridgeModel:
         w = N(x)·u + r(x) and dw/dt = N(x)·u̇ + ẋ·(N'(x)·u + r'(x)); off the
         span the ground is rigid and only the profile remains.
         """
-        x = np.atleast_1d(np.asarray(x_m, dtype=float))
-        dofs, n, dn, _ = self.mesh.interpolation(x)
-        return self.rail_response_interpolated(state, dofs, n, dn, self.profile.elevation_m(x),
-                                               self.profile.slope(x), speed_m_s)
+        p = self.contact_points(x_m)
+        return self.rail_response_interpolated(state, p.dofs, p.n, p.dn, p.r_m, p.slope, speed_m_s)
 
     @staticmethod
     def rail_response_interpolated(state: BridgeState, dofs, n, dn, r_m, slope, speed_m_s

@@ -1,0 +1,380 @@
+"""FMI 2.0 co-simulation facade of the span: FMI variables onto :class:`BridgeModel` calls.
+
+``build.py`` bundles this package under a unique name and generates the entry
+script that subclasses :class:`BridgeSlave` with the number of contact ports.
+
+Step semantics (documented in every input's description): the inputs set
+before ``doStep(t, h)`` are x and F at t + h; the step calls
+:meth:`BridgeModel.step` and then :meth:`BridgeModel.rail_response` with the
+contact speed ẋ = (x(t + h) − x(t))/h, so the outputs w, v are those at
+t + h.  The effective Newmark matrix is factorised on the first step of each
+step size and cached (communication step sizes equal to 12 significant
+digits share one factor).
+
+Error handling: pythonfmu 0.7.0 turns a Python exception into fmi2Fatal and
+releases the instance, so no entry point here ever raises.  A refused
+parameter, input or step is logged (naming the variable and value), latched
+in ``status.error`` and makes every later doStep fail; ``do_step`` returning
+False is fmi2Discard in pythonfmu, which the status shim that ``build.py``
+compiles into the FMU reports as fmi2Error.
+"""
+from __future__ import annotations
+
+import base64
+import json
+import math
+
+import numpy as np
+from pythonfmu.default_experiment import DefaultExperiment
+from pythonfmu.enums import Fmi2Causality, Fmi2Initial, Fmi2Status, Fmi2Variability
+from pythonfmu.fmi2slave import Fmi2Slave
+from pythonfmu.variables import Boolean, Integer, Real
+
+from .errors import BridgeError, BridgeInputError, BridgeParameterError
+from .model import BridgeModel, BridgeState, NewmarkScheme
+from .parameters import PRESETS, BridgeParameters
+from .variables import DEFAULT_PRESET, bridge_variables
+
+DEFAULT_STEP_S = PRESETS[DEFAULT_PRESET].time_step_s
+STATE_FORMAT = "vbi-bridge-fmu-state/1"
+TIME_TOLERANCE = 1e-9   # relative: doStep must start where the last one ended
+MAX_CACHED_STEPS = 8    # factorisations kept for different communication step sizes
+_TYPES = {"Real": Real, "Integer": Integer, "Boolean": Boolean}
+
+
+class FmuUsageError(BridgeError):
+    """A call the FMI standard does not allow in the current state (named in the message)."""
+
+
+class BridgeSlave(Fmi2Slave):
+    """Bridge.fmu: the span and its track with ``n_ports`` contact ports."""
+
+    n_ports = 32  # the generated entry script sets the built number
+    description = ("Simply supported railway span (Euler-Bernoulli beam, Newmark) with moving "
+                   "contact ports; vertical quantities positive downward.")
+    author = "vbi-cosim"
+    version = "0.1.0"
+    default_experiment = DefaultExperiment(start_time=0.0, step_size=DEFAULT_STEP_S)
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        n = int(self.n_ports)
+        self.table = bridge_variables(n)
+        self._par = {v.name: v.start for v in self.table if v.causality == "parameter"}
+        self._x = np.array([v.start for v in self.table if v.group == "x"], dtype=float)
+        self._F = np.zeros(n)
+        self._w = np.zeros(n)
+        self._v = np.zeros(n)
+        self._sensors = np.zeros((3, 2))  # (w, v, a) x (mid-span, sensor_x_m)
+        self._mode = "instantiated"
+        self._failed = False
+        self._error = ""
+        self._dirty = True
+        self._start_time = 0.0
+        self._time = 0.0
+        self._state: BridgeState | None = None
+        self._x_last: np.ndarray | None = None
+        self._config = None      # (BridgeParameters, NewmarkScheme) the models are built for
+        self._models: dict[float, BridgeModel] = {}
+        self._active = np.ones(n)
+        self._sensor_dofs = self._sensor_n = None
+        self._get = {kind: {} for kind in _TYPES}  # per FMI type: value reference -> getter
+        self._set = {kind: {} for kind in _TYPES}
+        for var in self.table:
+            getter, setter = self._accessors(var)
+            scalar = _TYPES[var.kind](
+                var.name, causality=Fmi2Causality[var.causality],
+                variability=Fmi2Variability[var.variability],
+                initial=Fmi2Initial[var.initial] if var.initial else None,
+                description=var.description, getter=getter, setter=setter)
+            self.register_variable(scalar)
+            self._get[var.kind][scalar.value_reference] = getter
+            self._set[var.kind][scalar.value_reference] = setter
+
+    # -- variable access ----------------------------------------------------
+    def _accessors(self, var):
+        name, i = var.name, var.index
+        if var.group == "status":
+            return (lambda: self._failed), self._refuser(name, "is computed by the FMU")
+        if var.group == "parameter":
+            return (lambda: self._par[name]), self._parameter_setter(name)
+        if var.group in ("x", "F"):
+            array = self._x if var.group == "x" else self._F
+            return (lambda: float(array[i])), self._input_setter(name, array, i)
+        if var.group in ("w", "v"):
+            array = self._w if var.group == "w" else self._v
+            return (lambda: float(array[i])), self._refuser(name, "is an output")
+        column = 0 if var.group == "midspan" else 1
+        return (lambda: float(self._sensors[i, column])), self._refuser(name, "is an output")
+
+    def _refuser(self, name, why):
+        return lambda value: self._fail(f"{name} {why} and cannot be set (value {value!r})")
+
+    def _parameter_setter(self, name):
+        def setter(value):
+            if self._mode not in ("instantiated", "init"):
+                self._fail(f"parameter {name} = {value!r} cannot be set after "
+                           "initialisation (variability fixed)")
+                return
+            self._par[name] = value
+            self._dirty = True
+        return setter
+
+    def _input_setter(self, name, array, i):
+        def setter(value):  # finiteness is checked by the doStep that uses the value
+            array[i] = value
+            self._dirty = True
+        return setter
+
+    def get_real(self, vrs):
+        return self._read(vrs, "Real", float)
+
+    def get_integer(self, vrs):
+        return self._read(vrs, "Integer", int)
+
+    def get_boolean(self, vrs):
+        return self._read(vrs, "Boolean", bool)
+
+    def set_real(self, vrs, values):
+        self._write(vrs, values, "Real", float)
+
+    def set_integer(self, vrs, values):
+        self._write(vrs, values, "Integer", int)
+
+    def set_boolean(self, vrs, values):
+        self._write(vrs, values, "Boolean", bool)
+
+    def _read(self, vrs, kind, cast):
+        try:
+            if self._mode == "init" and self._dirty:
+                self._refresh_initial_outputs()
+            get = self._get[kind]
+            return [cast(get[vr]()) for vr in vrs]
+        except Exception as exc:  # noqa: BLE001 - raising here is fmi2Fatal in pythonfmu
+            self._fail(f"fmi2Get{kind} of value references {list(vrs)} failed: {exc!r}")
+            return [cast(math.nan) if kind == "Real" else cast(0) for _ in vrs]
+
+    def _write(self, vrs, values, kind, cast):
+        try:
+            put = self._set[kind]
+            for vr, value in zip(vrs, values):
+                put[vr](cast(value))
+        except Exception as exc:  # noqa: BLE001
+            self._fail(f"fmi2Set{kind} of value references {list(vrs)} failed: {exc!r}")
+
+    # -- life cycle -------------------------------------------------------------
+    def setup_experiment(self, start_time=0.0, stop_time=None, tolerance=None):
+        self._start_time = float(start_time)
+        self._time = self._start_time
+
+    def enter_initialization_mode(self):
+        self._mode = "init"
+        self._dirty = True
+
+    def exit_initialization_mode(self):
+        try:
+            self._initialise()
+        except BridgeError as exc:
+            self._fail(str(exc))
+        except Exception as exc:  # noqa: BLE001
+            self._fail(f"internal error in exitInitializationMode: {exc!r}")
+        self._mode = "step"
+
+    def terminate(self):
+        self._mode = "terminated"
+
+    def do_step(self, current_time, step_size):
+        if self._failed:
+            self.log(f"doStep at t = {current_time!r} s refused: this instance failed "
+                     f"earlier: {self._error}", Fmi2Status.error)
+            return False
+        try:
+            self._advance(current_time, step_size)
+        except BridgeError as exc:
+            return self._fail(str(exc))
+        except Exception as exc:  # noqa: BLE001
+            return self._fail(f"internal error in doStep: {exc!r}")
+        return True
+
+    def _fail(self, message: str) -> bool:
+        """Latch the failure, log it as an error and return False (the doStep result)."""
+        if not self._failed:
+            self._failed, self._error = True, message
+        self.log(message, Fmi2Status.error)
+        return False
+
+    # -- model ----------------------------------------------------------------
+    def _configure(self) -> None:
+        """Validate the parameters and (re)build the models when they changed."""
+        p = self._par
+        rigid = bool(p["rigid_supports"])
+        params = BridgeParameters(
+            span_m=p["span_m"], mass_per_m_kg_m=p["mass_per_m_kg_m"],
+            bending_stiffness_N_m2=p["bending_stiffness_N_m2"],
+            damping_ratio=p["damping_ratio"], damping_frequency_hz=p["damping_frequency_hz"],
+            n_elements=int(p["n_elements"]),
+            support_stiffness_N_per_m=math.inf if rigid else p["support_stiffness_N_per_m"],
+            sensor_x_m=p["sensor_x_m"], name=self.instance_name)
+        beta, gamma = p["newmark_beta"], p["newmark_gamma"]
+        try:
+            scheme = NewmarkScheme(beta, gamma)
+        except BridgeParameterError as exc:  # name the FMI variables
+            raise BridgeParameterError(f"newmark_beta = {beta!r}, newmark_gamma", gamma,
+                                       exc.problem) from None
+        used = p["n_contacts"]
+        if not 0 <= used <= self.n_ports:
+            raise BridgeParameterError(
+                "n_contacts", used, f"is a port count mismatch: this FMU was built with "
+                f"{self.n_ports} contact ports (rebuild with build.py --ports {used})")
+        self._active = (np.arange(self.n_ports) < used).astype(float)
+        if self._config != (params, scheme):
+            self._config, self._models = (params, scheme), {}
+            mesh = self._model(DEFAULT_STEP_S).mesh
+            dofs, n, _, _ = mesh.interpolation([0.5 * params.span_m, params.sensor_position_m])
+            self._sensor_dofs, self._sensor_n = dofs, n
+
+    def _model(self, step_size) -> BridgeModel:
+        """The model factorised for ``step_size`` [s] (equal to 12 digits: same model)."""
+        if not isinstance(step_size, float) or not math.isfinite(step_size) or step_size <= 0:
+            raise FmuUsageError(f"communication step size h = {step_size!r} s must be "
+                                "positive and finite")
+        key = float(f"{step_size:.12g}")
+        model = self._models.get(key)
+        if model is None:
+            if len(self._models) >= MAX_CACHED_STEPS:
+                self._models.clear()
+            params, scheme = self._config
+            model = self._models[key] = BridgeModel(params, key, scheme)
+        return model
+
+    def _initialise(self) -> None:
+        """Unloaded span at rest; outputs at the initial contact positions."""
+        self._configure()
+        _check_inputs(self.table, "x", self._x)
+        _check_inputs(self.table, "F", self._F)
+        model = self._model(DEFAULT_STEP_S)
+        state = model.initial_state()
+        x = self._x.copy()
+        self._publish(model, state, x, np.zeros_like(x))
+        self._state, self._x_last, self._time = state, x, self._start_time
+        self._dirty = False
+
+    def _refresh_initial_outputs(self) -> None:
+        """Initialisation mode: outputs for the current parameters and inputs (NaN if invalid)."""
+        try:
+            self._initialise()
+        except BridgeError:
+            for array in (self._w, self._v, self._sensors):
+                array.fill(math.nan)
+            self._dirty = False
+
+    def _advance(self, t: float, h: float) -> None:
+        if self._mode != "step":
+            raise FmuUsageError(f"doStep at t = {t!r} s is not allowed in mode {self._mode!r}")
+        if not abs(t - self._time) <= TIME_TOLERANCE * max(1.0, abs(t)):
+            raise FmuUsageError(f"doStep current time t = {t!r} s does not continue the "
+                                f"FMU time {self._time!r} s")
+        _check_inputs(self.table, "x", self._x)
+        _check_inputs(self.table, "F", self._F)
+        model = self._model(h)
+        x = self._x.copy()
+        state = model.step(self._state, x, self._F * self._active, t + h)
+        self._publish(model, state, x, (x - self._x_last) / h)
+        self._state, self._x_last, self._time = state, x, t + h
+
+    def _publish(self, model: BridgeModel, state: BridgeState, x, speed) -> None:
+        rail = model.rail_response(state, x, speed)
+        self._w[:] = rail.w_m
+        self._v[:] = rail.v_m_s
+        fields = np.stack([state.u, state.v, state.a])[:, self._sensor_dofs]
+        self._sensors[:] = (fields * self._sensor_n).sum(axis=-1)
+
+    # -- FMU state ------------------------------------------------------------
+    def _get_fmu_state(self):
+        try:
+            return {
+                "format": STATE_FORMAT, "n_ports": int(self.n_ports), "mode": self._mode,
+                "failed": self._failed, "error": self._error, "params": dict(self._par),
+                "start_time": self._start_time, "time": self._time,
+                "x": self._x.copy(), "F": self._F.copy(), "w": self._w.copy(),
+                "v": self._v.copy(), "sensors": self._sensors.copy(),
+                "x_last": None if self._x_last is None else self._x_last.copy(),
+                "uva": None if self._state is None else self._state.as_vector()}
+        except Exception as exc:  # noqa: BLE001
+            self._fail(f"fmi2GetFMUstate failed: {exc!r}")
+            return {"invalid": f"fmi2GetFMUstate failed: {exc!r}"}
+
+    def _set_fmu_state(self, state):
+        try:
+            problem = _state_problem(state, self.n_ports)
+            if problem:
+                self._fail(f"fmi2SetFMUstate refused: {problem}")
+                return
+            self._mode, self._failed, self._error = state["mode"], state["failed"], state["error"]
+            self._par = dict(state["params"])
+            self._start_time, self._time = state["start_time"], state["time"]
+            for name in ("x", "F", "w", "v", "sensors"):
+                getattr(self, "_" + name)[...] = state[name]
+            self._x_last = None if state["x_last"] is None else np.array(state["x_last"])
+            self._state = None if state["uva"] is None else BridgeState.from_vector(state["uva"])
+            self._dirty = self._mode == "init"
+            if self._mode == "step" and not self._failed:
+                self._configure()
+        except Exception as exc:  # noqa: BLE001
+            self._fail(f"fmi2SetFMUstate failed: {exc!r}")
+
+    @staticmethod
+    def _fmu_state_to_bytes(state) -> bytes:
+        return _encode_state(state)
+
+    @staticmethod
+    def _fmu_state_from_bytes(data: bytes):
+        return _decode_state(data)
+
+
+def _check_inputs(table, group: str, values: np.ndarray) -> None:
+    bad = ~np.isfinite(values)
+    if bad.any():
+        i = int(np.argmax(bad))
+        name = next(v.name for v in table if v.group == group and v.index == i)
+        raise BridgeInputError(name, float(values[i]), "is not finite")
+
+
+def _state_problem(state, n_ports: int) -> str:
+    if not isinstance(state, dict):
+        return f"not an FMU state of this FMU ({type(state).__name__})"
+    if "invalid" in state:
+        return str(state["invalid"])
+    if state.get("format") != STATE_FORMAT:
+        return f"format {state.get('format')!r} is not {STATE_FORMAT!r}"
+    if state.get("n_ports") != n_ports:
+        return f"it has {state.get('n_ports')} contact ports, this FMU {n_ports}"
+    return ""
+
+
+def _encode_state(state) -> bytes:
+    """JSON, with float arrays as base64 of little-endian float64 (bit-exact)."""
+    def default(obj):
+        if isinstance(obj, np.ndarray):
+            data = np.ascontiguousarray(obj, dtype="<f8")
+            return {"__f8__": base64.b64encode(data.tobytes()).decode("ascii"),
+                    "shape": list(data.shape)}
+        if isinstance(obj, np.generic):
+            return obj.item()
+        raise TypeError(f"cannot serialise {type(obj).__name__}")
+    try:
+        return json.dumps(state, default=default).encode("utf-8")
+    except Exception as exc:  # noqa: BLE001 - never raise into pythonfmu
+        return json.dumps({"invalid": f"fmi2SerializeFMUstate failed: {exc!r}"}).encode()
+
+
+def _decode_state(data: bytes):
+    def hook(obj):
+        if "__f8__" in obj:
+            raw = base64.b64decode(obj["__f8__"])
+            return np.frombuffer(raw, dtype="<f8").reshape(obj["shape"]).astype(float)
+        return obj
+    try:
+        return json.loads(bytes(data).decode("utf-8"), object_hook=hook)
+    except Exception as exc:  # noqa: BLE001
+        return {"invalid": f"fmi2DeSerializeFMUstate got no state of this FMU: {exc!r}"}

@@ -1,0 +1,162 @@
+"""Interface table of Bridge.fmu: the single source of truth of its FMI variables.
+
+``fmu.py`` registers exactly these variables (in this order, so that the value
+reference is the position in the table) and ``build.py`` writes their units,
+descriptions and start values into modelDescription.xml from the same table.
+
+Sign convention: every vertical quantity (contact force, rail elevation,
+deflection, velocity, acceleration) is **positive downward**.  Positions x are
+measured along the track from the entry support [m].
+
+Input semantics: an input set before ``fmi2DoStep(t, h)`` is the value at the
+*end* of the step, t + h, as in Newmark's scheme, so that a converged implicit
+coupling reproduces the monolithic solution.
+
+Only relative imports are used: ``build.py`` bundles this package under a name
+unique to the FMU.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from .parameters import PRESETS
+
+# SI base-unit exponents of every unit used below (FMI 2.0 <BaseUnit> attributes).
+UNITS: dict[str, dict[str, int]] = {
+    "1": {},
+    "m": {"m": 1},
+    "m/s": {"m": 1, "s": -1},
+    "m/s2": {"m": 1, "s": -2},
+    "N": {"kg": 1, "m": 1, "s": -2},
+    "N/m": {"kg": 1, "s": -2},
+    "N.m2": {"kg": 1, "m": 3, "s": -2},
+    "kg/m": {"kg": 1, "m": -1},
+    "Hz": {"s": -1},
+}
+
+STATUS_NAME = "status.error"  # value reference 0: the C status shim of build.py reads it
+
+
+@dataclass(frozen=True)
+class FmiVariable:
+    """One FMI 2.0 scalar variable.
+
+    ``kind`` (Real | Integer | Boolean), ``causality``, ``variability`` and
+    ``initial`` use the FMI 2.0 spellings; ``unit`` is a key of :data:`UNITS`
+    (Reals only, FMI 2.0 gives Integer and Boolean no unit); ``start`` is
+    given exactly for parameters and inputs, where the standard requires one.
+    ``group`` and ``index`` tell the FMU where the value lives (``index`` is
+    0-based for ports).
+    """
+
+    name: str
+    kind: str
+    causality: str
+    variability: str
+    description: str
+    unit: str | None = None
+    start: float | int | bool | None = None
+    initial: str | None = None
+    group: str = ""
+    index: int = 0
+
+    def __post_init__(self):
+        needs_start = self.causality in ("parameter", "input")
+        if needs_start == (self.start is None):
+            raise ValueError(f"FMI variable {self.name}: start must be given exactly "
+                             "for parameters and inputs")
+        if (self.kind == "Real") != (self.unit is not None):
+            raise ValueError(f"FMI variable {self.name}: Reals need a unit, others have none")
+        if self.unit is not None and self.unit not in UNITS:
+            raise ValueError(f"FMI variable {self.name}: unit {self.unit!r} is not in UNITS")
+
+
+DEFAULT_PRESET = "KO30"
+OFF_SPAN_X_M = -1.0  # start position of a contact port: on the approach, rigid ground
+
+
+def _parameters() -> list[FmiVariable]:
+    p = PRESETS[DEFAULT_PRESET].parameters
+    sensor = 0.25 * p.span_m
+
+    def par(name, unit, start, description, kind="Real"):
+        return FmiVariable(name, kind, "parameter", "fixed", description, unit, start,
+                           "exact", "parameter")
+
+    return [
+        par("span_m", "m", p.span_m, "Distance between the two supports [m]."),
+        par("mass_per_m_kg_m", "kg/m", p.mass_per_m_kg_m,
+            "Mass per unit length of span and track [kg/m], > 0."),
+        par("bending_stiffness_N_m2", "N.m2", p.bending_stiffness_N_m2,
+            "Bending stiffness EI of the span [N.m2], > 0."),
+        par("damping_ratio", "1", p.damping_ratio,
+            "First-mode damping ratio xi1 [-] in [0, 1); stiffness-proportional damping "
+            "C = b.K with b = xi1/(pi.f1)."),
+        par("damping_frequency_hz", "Hz", p.damping_frequency_hz,
+            "Frequency f1 at which damping_ratio was identified [Hz], > 0."),
+        par("n_elements", None, p.n_elements,
+            "Number of Hermite beam elements over the span [-], integer >= 2.", "Integer"),
+        par("rigid_supports", None, True,
+            "true: simply supported span on rigid bearings; false: elastic bearings of "
+            "stiffness support_stiffness_N_per_m.", "Boolean"),
+        par("support_stiffness_N_per_m", "N/m", 1.0e10,
+            "Vertical stiffness of each bearing [N/m], > 0; used only when "
+            "rigid_supports is false."),
+        par("sensor_x_m", "m", sensor,
+            "Position of the second sensor from the entry support [m], on the span "
+            "(outputs sensor.*)."),
+        par("newmark_beta", "1", 0.25,
+            "Newmark beta [-] (0.25: average acceleration); unconditionally stable "
+            "combinations only."),
+        par("newmark_gamma", "1", 0.5, "Newmark gamma [-], >= 0.5."),
+    ]
+
+
+def bridge_variables(n_ports: int) -> tuple[FmiVariable, ...]:
+    """The variables of a bridge FMU with ``n_ports`` contact ports, in value-reference order."""
+    if isinstance(n_ports, bool) or not isinstance(n_ports, int) or n_ports < 1:
+        raise ValueError(f"n_ports = {n_ports!r} must be a positive integer")
+    out: list[FmiVariable] = [FmiVariable(
+        STATUS_NAME, "Boolean", "local", "discrete",
+        "true once this instance has refused a parameter, an input or a step (the log names "
+        "the variable and value); every later doStep fails until fmi2Reset or "
+        "fmi2SetFMUstate restores an earlier state.", group="status")]
+    out += _parameters()
+    out.append(FmiVariable(
+        "n_contacts", "Integer", "parameter", "fixed",
+        f"Number of contact ports in use, 0..{n_ports} (the ports this FMU was built with); "
+        "the forces of ports above it are ignored. A larger value is a port count mismatch "
+        "and an error.", start=n_ports, initial="exact", group="parameter"))
+    for i in range(n_ports):
+        k = i + 1
+        out.append(FmiVariable(
+            f"contact[{k}].x", "Real", "input", "continuous",
+            f"Position of wheelset {k} along the track from the entry support [m] at the END "
+            "of the coming step (t + h); off the span [0, span_m] the ground is rigid.",
+            "m", OFF_SPAN_X_M, group="x", index=i))
+        out.append(FmiVariable(
+            f"contact[{k}].F", "Real", "input", "continuous",
+            f"Vertical contact force of wheelset {k} on the rail [N], positive pressing down, "
+            "at the END of the coming step (t + h).", "N", 0.0, group="F", index=i))
+    for i in range(n_ports):
+        k = i + 1
+        out.append(FmiVariable(
+            f"contact[{k}].w", "Real", "output", "continuous",
+            f"Rail elevation displacement under wheelset {k} [m], positive downward: beam "
+            f"deflection at contact[{k}].x (zero off the span) at the current time.",
+            "m", group="w", index=i))
+        out.append(FmiVariable(
+            f"contact[{k}].v", "Real", "output", "continuous",
+            f"Time derivative of contact[{k}].w along the moving wheelset [m/s], positive "
+            "downward; the contact speed is (x(t+h) - x(t))/h from successive x inputs.",
+            "m/s", group="v", index=i))
+    for prefix, where, group in (("midspan", "at mid-span", "midspan"),
+                                 ("sensor", "at sensor_x_m", "sensor")):
+        for j, (q, unit, what) in enumerate((("w", "m", "Deflection"),
+                                             ("v", "m/s", "Vertical velocity"),
+                                             ("a", "m/s2", "Vertical acceleration"))):
+            out.append(FmiVariable(
+                f"{prefix}.{q}", "Real", "output", "continuous",
+                f"{what} of the span {where} [{unit}], positive downward.",
+                unit, group=group, index=j))
+    return tuple(out)

@@ -1,0 +1,369 @@
+"""FMI 2.0 co-simulation facade of one car: FMI variables onto :class:`VehicleModel` calls.
+
+``build.py`` bundles this package under a name unique to each FMU and
+generates the entry script that subclasses :class:`VehicleSlave` with the load
+model (mf, mm, smo or tmo).  One instance is one car with four wheelset
+ports; a train is several instances.
+
+Step semantics (documented in every input's description): the inputs w, v set
+before ``doStep(t, h)`` are the rail elevation and its rate at t + h; the
+step calls :meth:`VehicleModel.step` and outputs the contact forces F and the
+positions x = x0 + speed·(t + h) at t + h.  At initialisation the car sits in
+static equilibrium on the rail at the initial w inputs
+(:meth:`VehicleModel.static_state`) and F is the static wheelset force.
+
+Error handling: pythonfmu 0.7.0 turns a Python exception into fmi2Fatal and
+releases the instance, so no entry point here ever raises.  A refused
+parameter, input or step is logged (naming the variable and value), latched
+in ``status.error`` and makes every later doStep fail; ``do_step`` returning
+False is fmi2Discard in pythonfmu, which the status shim that ``build.py``
+compiles into the FMU reports as fmi2Error.
+"""
+from __future__ import annotations
+
+import base64
+import json
+import math
+from dataclasses import replace
+
+import numpy as np
+from pythonfmu.default_experiment import DefaultExperiment
+from pythonfmu.enums import Fmi2Causality, Fmi2Initial, Fmi2Status, Fmi2Variability
+from pythonfmu.fmi2slave import Fmi2Slave
+from pythonfmu.variables import Boolean, Integer, Real
+
+from .cars import WHEELSETS_PER_CAR, en57_car
+from .errors import VehicleError, VehicleInputError, VehicleParameterError
+from .load_models import LOAD_MODELS, wheelset_system
+from .model import VehicleModel, VehicleState
+from .variables import DEFAULT_CAR, DOF_NAMES, MODEL_CAR_FIELDS, vehicle_variables
+
+DEFAULT_STEP_S = 0.004
+STATE_FORMAT = "vbi-vehicle-fmu-state/1"
+TIME_TOLERANCE = 1e-9   # relative: doStep must start where the last one ended
+MAX_CACHED_STEPS = 8    # Newmark inverses kept for different communication step sizes
+_TYPES = {"Real": Real, "Integer": Integer, "Boolean": Boolean}
+
+
+class FmuUsageError(VehicleError):
+    """A call the FMI standard does not allow in the current state (named in the message)."""
+
+
+class VehicleSlave(Fmi2Slave):
+    """One railway car of load model ``load_model`` with four wheelset ports."""
+
+    load_model = "tmo"  # the generated entry script sets the FMU's model
+    author = "vbi-cosim"
+    version = "0.1.0"
+    default_experiment = DefaultExperiment(start_time=0.0, step_size=DEFAULT_STEP_S)
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        self.description = (f"One EN57-type railway car as {LOAD_MODELS[self.load_model]} on "
+                            "four wheelset ports; vertical quantities positive downward.")
+        n, d = WHEELSETS_PER_CAR, len(DOF_NAMES[self.load_model])
+        self.table = vehicle_variables(self.load_model)
+        self._par = {v.name: v.start for v in self.table if v.causality == "parameter"}
+        self._w_in, self._v_in = np.zeros(n), np.zeros(n)
+        self._x, self._F = np.zeros(n), np.zeros(n)
+        self._z, self._a = np.zeros(n * d), np.zeros(n * d)
+        self._mode = "instantiated"
+        self._failed = False
+        self._error = ""
+        self._dirty = True
+        self._start_time = 0.0
+        self._time = 0.0
+        self._state: VehicleState | None = None
+        self._config = None      # (CarParameters, beta, gamma) the models are built for
+        self._system = None
+        self._models: dict[float, VehicleModel] = {}
+        self._x0 = np.zeros(n)
+        self._speed = 0.0
+        self._get = {kind: {} for kind in _TYPES}  # per FMI type: value reference -> getter
+        self._set = {kind: {} for kind in _TYPES}
+        for var in self.table:
+            getter, setter = self._accessors(var)
+            scalar = _TYPES[var.kind](
+                var.name, causality=Fmi2Causality[var.causality],
+                variability=Fmi2Variability[var.variability],
+                initial=Fmi2Initial[var.initial] if var.initial else None,
+                description=var.description, getter=getter, setter=setter)
+            self.register_variable(scalar)
+            self._get[var.kind][scalar.value_reference] = getter
+            self._set[var.kind][scalar.value_reference] = setter
+
+    # -- variable access ----------------------------------------------------
+    def _accessors(self, var):
+        name, i = var.name, var.index
+        if var.group == "status":
+            return (lambda: self._failed), self._refuser(name, "is computed by the FMU")
+        if var.group == "parameter":
+            return (lambda: self._par[name]), self._parameter_setter(name)
+        if var.group in ("w", "v"):
+            array = self._w_in if var.group == "w" else self._v_in
+            return (lambda: float(array[i])), self._input_setter(name, array, i)
+        array = {"x": self._x, "F": self._F, "z": self._z, "a": self._a}[var.group]
+        return (lambda: float(array[i])), self._refuser(name, "is an output")
+
+    def _refuser(self, name, why):
+        return lambda value: self._fail(f"{name} {why} and cannot be set (value {value!r})")
+
+    def _parameter_setter(self, name):
+        def setter(value):
+            if self._mode not in ("instantiated", "init"):
+                self._fail(f"parameter {name} = {value!r} cannot be set after "
+                           "initialisation (variability fixed)")
+                return
+            self._par[name] = value
+            self._dirty = True
+        return setter
+
+    def _input_setter(self, name, array, i):
+        def setter(value):  # finiteness is checked by the doStep that uses the value
+            array[i] = value
+            self._dirty = True
+        return setter
+
+    def get_real(self, vrs):
+        return self._read(vrs, "Real", float)
+
+    def get_integer(self, vrs):
+        return self._read(vrs, "Integer", int)
+
+    def get_boolean(self, vrs):
+        return self._read(vrs, "Boolean", bool)
+
+    def set_real(self, vrs, values):
+        self._write(vrs, values, "Real", float)
+
+    def set_integer(self, vrs, values):
+        self._write(vrs, values, "Integer", int)
+
+    def set_boolean(self, vrs, values):
+        self._write(vrs, values, "Boolean", bool)
+
+    def _read(self, vrs, kind, cast):
+        try:
+            if self._mode == "init" and self._dirty:
+                self._refresh_initial_outputs()
+            get = self._get[kind]
+            return [cast(get[vr]()) for vr in vrs]
+        except Exception as exc:  # noqa: BLE001 - raising here is fmi2Fatal in pythonfmu
+            self._fail(f"fmi2Get{kind} of value references {list(vrs)} failed: {exc!r}")
+            return [cast(math.nan) if kind == "Real" else cast(0) for _ in vrs]
+
+    def _write(self, vrs, values, kind, cast):
+        try:
+            put = self._set[kind]
+            for vr, value in zip(vrs, values):
+                put[vr](cast(value))
+        except Exception as exc:  # noqa: BLE001
+            self._fail(f"fmi2Set{kind} of value references {list(vrs)} failed: {exc!r}")
+
+    # -- life cycle -------------------------------------------------------------
+    def setup_experiment(self, start_time=0.0, stop_time=None, tolerance=None):
+        self._start_time = float(start_time)
+        self._time = self._start_time
+
+    def enter_initialization_mode(self):
+        self._mode = "init"
+        self._dirty = True
+
+    def exit_initialization_mode(self):
+        try:
+            self._initialise()
+        except VehicleError as exc:
+            self._fail(str(exc))
+        except Exception as exc:  # noqa: BLE001
+            self._fail(f"internal error in exitInitializationMode: {exc!r}")
+        self._mode = "step"
+
+    def terminate(self):
+        self._mode = "terminated"
+
+    def do_step(self, current_time, step_size):
+        if self._failed:
+            self.log(f"doStep at t = {current_time!r} s refused: this instance failed "
+                     f"earlier: {self._error}", Fmi2Status.error)
+            return False
+        try:
+            self._advance(current_time, step_size)
+        except VehicleError as exc:
+            return self._fail(str(exc))
+        except Exception as exc:  # noqa: BLE001
+            return self._fail(f"internal error in doStep: {exc!r}")
+        return True
+
+    def _fail(self, message: str) -> bool:
+        """Latch the failure, log it as an error and return False (the doStep result)."""
+        if not self._failed:
+            self._failed, self._error = True, message
+        self.log(message, Fmi2Status.error)
+        return False
+
+    # -- model ----------------------------------------------------------------
+    def _configure(self) -> None:
+        """Validate the parameters and (re)build the models when they changed."""
+        p = self._par
+        exposed = {f: p[f] for f in MODEL_CAR_FIELDS[self.load_model]}
+        car = replace(en57_car(DEFAULT_CAR), letter=self.instance_name, **exposed)
+        beta, gamma = p.get("newmark_beta", 0.25), p.get("newmark_gamma", 0.5)
+        for key, value in (("speed_m_s", p["speed_m_s"]), ("front_x0_m", p["front_x0_m"]),
+                           ("newmark_beta", beta), ("newmark_gamma", gamma)):
+            if not math.isfinite(value) or (key != "front_x0_m" and value <= 0):
+                need = "finite" if key == "front_x0_m" else "a positive finite number"
+                raise VehicleParameterError(key, value, f"must be {need}")
+        if self._config != (car, beta, gamma):
+            self._system = wheelset_system(self.load_model, car)
+            self._config, self._models = (car, beta, gamma), {}
+        self._speed = float(p["speed_m_s"])
+        self._x0 = p["front_x0_m"] - np.array(car.axle_offsets_m)
+
+    def _model(self, step_size) -> VehicleModel:
+        """The model for ``step_size`` [s] (equal to 12 digits: same model)."""
+        if not isinstance(step_size, float) or not math.isfinite(step_size) or step_size <= 0:
+            raise FmuUsageError(f"communication step size h = {step_size!r} s must be "
+                                "positive and finite")
+        key = float(f"{step_size:.12g}")
+        model = self._models.get(key)
+        if model is None:
+            if len(self._models) >= MAX_CACHED_STEPS:
+                self._models.clear()
+            _, beta, gamma = self._config
+            model = self._models[key] = VehicleModel(self._system, key, beta, gamma)
+        return model
+
+    def _initialise(self) -> None:
+        """Static equilibrium on the rail at the initial w inputs; static contact forces."""
+        self._configure()
+        _check_inputs(self.table, "w", self._w_in)
+        _check_inputs(self.table, "v", self._v_in)
+        model = self._model(DEFAULT_STEP_S)
+        state = model.static_state(self._w_in.copy())
+        s = self._system
+        if s.n_dof == 0:
+            F = s.static_force_N.copy()
+        else:
+            F = s.contact_stiffness_N_m * (state.z[:, s.contact_dof] - self._w_in)
+        self._publish(state, F, self._start_time)
+        self._state, self._time = state, self._start_time
+        self._dirty = False
+
+    def _refresh_initial_outputs(self) -> None:
+        """Initialisation mode: outputs for the current parameters and inputs (NaN if invalid)."""
+        try:
+            self._initialise()
+        except VehicleError:
+            for array in (self._x, self._F, self._z, self._a):
+                array.fill(math.nan)
+            self._dirty = False
+
+    def _advance(self, t: float, h: float) -> None:
+        if self._mode != "step":
+            raise FmuUsageError(f"doStep at t = {t!r} s is not allowed in mode {self._mode!r}")
+        if not abs(t - self._time) <= TIME_TOLERANCE * max(1.0, abs(t)):
+            raise FmuUsageError(f"doStep current time t = {t!r} s does not continue the "
+                                f"FMU time {self._time!r} s")
+        _check_inputs(self.table, "w", self._w_in)
+        _check_inputs(self.table, "v", self._v_in)
+        model = self._model(h)
+        state, F = model.step(self._state, self._w_in.copy(), self._v_in.copy(), t + h)
+        self._publish(state, F, t + h)
+        self._state, self._time = state, t + h
+
+    def _publish(self, state: VehicleState, F, time_s: float) -> None:
+        self._F[:] = F
+        self._x[:] = self._x0 + self._speed * time_s
+        self._z[:] = state.z.ravel()
+        self._a[:] = state.zdd.ravel()
+
+    # -- FMU state ------------------------------------------------------------
+    def _get_fmu_state(self):
+        try:
+            s = self._state
+            return {
+                "format": STATE_FORMAT, "load_model": self.load_model, "mode": self._mode,
+                "failed": self._failed, "error": self._error, "params": dict(self._par),
+                "start_time": self._start_time, "time": self._time,
+                "w_in": self._w_in.copy(), "v_in": self._v_in.copy(), "x": self._x.copy(),
+                "F": self._F.copy(), "z": self._z.copy(), "a": self._a.copy(),
+                "zzdzdd": None if s is None else s.as_vector(),
+                "shape": None if s is None else list(s.z.shape)}
+        except Exception as exc:  # noqa: BLE001
+            self._fail(f"fmi2GetFMUstate failed: {exc!r}")
+            return {"invalid": f"fmi2GetFMUstate failed: {exc!r}"}
+
+    def _set_fmu_state(self, state):
+        try:
+            problem = _state_problem(state, self.load_model)
+            if problem:
+                self._fail(f"fmi2SetFMUstate refused: {problem}")
+                return
+            self._mode, self._failed, self._error = state["mode"], state["failed"], state["error"]
+            self._par = dict(state["params"])
+            self._start_time, self._time = state["start_time"], state["time"]
+            for name in ("w_in", "v_in", "x", "F", "z", "a"):
+                getattr(self, "_" + name)[...] = state[name]
+            self._state = None if state["zzdzdd"] is None else VehicleState.from_vector(
+                state["zzdzdd"], tuple(state["shape"]))
+            self._dirty = self._mode == "init"
+            if self._mode == "step" and not self._failed:
+                self._configure()
+        except Exception as exc:  # noqa: BLE001
+            self._fail(f"fmi2SetFMUstate failed: {exc!r}")
+
+    @staticmethod
+    def _fmu_state_to_bytes(state) -> bytes:
+        return _encode_state(state)
+
+    @staticmethod
+    def _fmu_state_from_bytes(data: bytes):
+        return _decode_state(data)
+
+
+def _check_inputs(table, group: str, values: np.ndarray) -> None:
+    bad = ~np.isfinite(values)
+    if bad.any():
+        i = int(np.argmax(bad))
+        name = next(v.name for v in table if v.group == group and v.index == i)
+        raise VehicleInputError(name, float(values[i]), "is not finite")
+
+
+def _state_problem(state, load_model: str) -> str:
+    if not isinstance(state, dict):
+        return f"not an FMU state of this FMU ({type(state).__name__})"
+    if "invalid" in state:
+        return str(state["invalid"])
+    if state.get("format") != STATE_FORMAT:
+        return f"format {state.get('format')!r} is not {STATE_FORMAT!r}"
+    if state.get("load_model") != load_model:
+        return f"it is a state of load model {state.get('load_model')!r}, this FMU {load_model!r}"
+    return ""
+
+
+def _encode_state(state) -> bytes:
+    """JSON, with float arrays as base64 of little-endian float64 (bit-exact)."""
+    def default(obj):
+        if isinstance(obj, np.ndarray):
+            data = np.ascontiguousarray(obj, dtype="<f8")
+            return {"__f8__": base64.b64encode(data.tobytes()).decode("ascii"),
+                    "shape": list(data.shape)}
+        if isinstance(obj, np.generic):
+            return obj.item()
+        raise TypeError(f"cannot serialise {type(obj).__name__}")
+    try:
+        return json.dumps(state, default=default).encode("utf-8")
+    except Exception as exc:  # noqa: BLE001 - never raise into pythonfmu
+        return json.dumps({"invalid": f"fmi2SerializeFMUstate failed: {exc!r}"}).encode()
+
+
+def _decode_state(data: bytes):
+    def hook(obj):
+        if "__f8__" in obj:
+            raw = base64.b64decode(obj["__f8__"])
+            return np.frombuffer(raw, dtype="<f8").reshape(obj["shape"]).astype(float)
+        return obj
+    try:
+        return json.loads(bytes(data).decode("utf-8"), object_hook=hook)
+    except Exception as exc:  # noqa: BLE001
+        return {"invalid": f"fmi2DeSerializeFMUstate got no state of this FMU: {exc!r}"}

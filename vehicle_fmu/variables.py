@@ -1,0 +1,174 @@
+"""Interface tables of the car FMUs: the single source of truth of their FMI variables.
+
+One FMU per load model (:data:`FMU_NAMES`); one instance is one car with four
+wheelset ports ``contact[1..4]``.  ``fmu.py`` registers exactly these
+variables (in this order, so that the value reference is the position in the
+table) and ``build.py`` writes units, descriptions and start values into
+modelDescription.xml from the same table.  A car parameter that a load model
+does not use is not exposed (the FMU keeps the EN57 R value, which is valid).
+
+Sign convention: vertical quantities (contact force, rail elevation, wheelset
+displacement and acceleration) are **positive downward**; x is measured along
+the track from the entry support of the span [m], the train runs towards +x.
+
+Input semantics: an input set before ``fmi2DoStep(t, h)`` is the value at the
+*end* of the step, t + h, as in Newmark's scheme.
+
+Only relative imports are used: ``build.py`` bundles this package under a name
+unique to each FMU.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from .cars import WHEELSETS_PER_CAR, en57_car
+
+FMU_NAMES = {"mf": "MovingForce", "mm": "MovingMass",
+             "smo": "SingleMassOscillator", "tmo": "TwoMassOscillator"}
+
+# Names of the wheelset DOFs (as in master.monolithic.DOF_NAMES).
+DOF_NAMES = {"mf": (), "mm": ("mass",), "smo": ("mass",), "tmo": ("sprung", "unsprung")}
+
+# SI base-unit exponents of every unit used below (FMI 2.0 <BaseUnit> attributes).
+UNITS: dict[str, dict[str, int]] = {
+    "1": {},
+    "m": {"m": 1},
+    "m/s": {"m": 1, "s": -1},
+    "m/s2": {"m": 1, "s": -2},
+    "N": {"kg": 1, "m": 1, "s": -2},
+    "N/m": {"kg": 1, "s": -2},
+    "N.s/m": {"kg": 1, "s": -1},
+    "kg": {"kg": 1},
+}
+
+STATUS_NAME = "status.error"  # value reference 0: the C status shim of build.py reads it
+
+CAR_FIELDS = {  # CarParameters field -> (unit, description)
+    "body_mass_kg": ("kg", "Mass M of the whole empty car [kg], > 0."),
+    "sprung_mass_kg": ("kg", "Sprung mass M1 of the car (body on the primary suspension) [kg], > 0."),
+    "unsprung_mass_kg": ("kg", "Unsprung mass M2 of the four wheelsets together [kg], > 0."),
+    "passenger_mass_kg": ("kg", "Passenger mass Mp carried as sprung mass [kg], >= 0."),
+    "suspension_stiffness_N_per_m": (
+        "N/m", "Per-wheel suspension stiffness k of the whole-car oscillator [N/m], > 0."),
+    "suspension_damping_N_s_per_m": (
+        "N.s/m", "Per-wheel suspension damping c of the whole-car oscillator [N.s/m], >= 0."),
+    "primary_stiffness_N_per_m": (
+        "N/m", "Per-wheel primary suspension stiffness k1 of the sprung mass [N/m], > 0."),
+    "primary_damping_N_s_per_m": (
+        "N.s/m", "Per-wheel primary suspension damping c1 of the sprung mass [N.s/m], >= 0."),
+    "hertz_stiffness_N_per_m": (
+        "N/m", "Linearised Hertz contact stiffness kH per wheel [N/m], > 0."),
+    "length_m": ("m", "Length of the car over the couplers [m]."),
+    "pivot_spacing_m": ("m", "Distance between the two bogie pivots [m]."),
+    "wheelbase_m": ("m", "Axle distance within a bogie [m]; axles sit symmetrically about "
+                         "the car centre."),
+}
+GEOMETRY = ("length_m", "pivot_spacing_m", "wheelbase_m")
+MODEL_CAR_FIELDS = {
+    "mf": ("body_mass_kg", "passenger_mass_kg") + GEOMETRY,
+    "mm": ("body_mass_kg", "passenger_mass_kg", "hertz_stiffness_N_per_m") + GEOMETRY,
+    "smo": ("body_mass_kg", "passenger_mass_kg", "suspension_stiffness_N_per_m",
+            "suspension_damping_N_s_per_m") + GEOMETRY,
+    "tmo": ("sprung_mass_kg", "unsprung_mass_kg", "passenger_mass_kg",
+            "primary_stiffness_N_per_m", "primary_damping_N_s_per_m",
+            "hertz_stiffness_N_per_m") + GEOMETRY,
+}
+DEFAULT_CAR = "R"
+DEFAULT_SPEED_M_S = 26.0 / 3.6
+DEFAULT_APPROACH_M = 10.0
+
+
+@dataclass(frozen=True)
+class FmiVariable:
+    """One FMI 2.0 scalar variable.
+
+    ``kind`` (Real | Integer | Boolean), ``causality``, ``variability`` and
+    ``initial`` use the FMI 2.0 spellings; ``unit`` is a key of :data:`UNITS`
+    (Reals only); ``start`` is given exactly for parameters and inputs.
+    ``group`` and ``index`` tell the FMU where the value lives (``index`` is
+    0-based for ports; for DOF outputs it is wheelset·n_dof + dof).
+    """
+
+    name: str
+    kind: str
+    causality: str
+    variability: str
+    description: str
+    unit: str | None = None
+    start: float | int | bool | None = None
+    initial: str | None = None
+    group: str = ""
+    index: int = 0
+
+    def __post_init__(self):
+        needs_start = self.causality in ("parameter", "input")
+        if needs_start == (self.start is None):
+            raise ValueError(f"FMI variable {self.name}: start must be given exactly "
+                             "for parameters and inputs")
+        if (self.kind == "Real") != (self.unit is not None):
+            raise ValueError(f"FMI variable {self.name}: Reals need a unit, others have none")
+        if self.unit is not None and self.unit not in UNITS:
+            raise ValueError(f"FMI variable {self.name}: unit {self.unit!r} is not in UNITS")
+
+
+def _par(name, unit, start, description):
+    return FmiVariable(name, "Real", "parameter", "fixed", description, unit, float(start),
+                       "exact", "parameter")
+
+
+def vehicle_variables(model: str) -> tuple[FmiVariable, ...]:
+    """The variables of the car FMU of load model ``model``, in value-reference order."""
+    if model not in FMU_NAMES:
+        raise ValueError(f"load model {model!r} is unknown (known: {sorted(FMU_NAMES)})")
+    car = en57_car(DEFAULT_CAR)
+    out: list[FmiVariable] = [FmiVariable(
+        STATUS_NAME, "Boolean", "local", "discrete",
+        "true once this instance has refused a parameter, an input or a step (the log names "
+        "the variable and value); every later doStep fails until fmi2Reset or "
+        "fmi2SetFMUstate restores an earlier state.", group="status")]
+    for field in MODEL_CAR_FIELDS[model]:
+        unit, text = CAR_FIELDS[field]
+        out.append(_par(field, unit, getattr(car, field), text))
+    out.append(_par("speed_m_s", "m/s", DEFAULT_SPEED_M_S,
+                    "Constant train speed towards +x [m/s], > 0."))
+    out.append(_par("front_x0_m", "m", -DEFAULT_APPROACH_M + car.axle_offsets_m[0],
+                    "Position of the car's front coupler face at t = 0 [m], along the track "
+                    "from the entry support of the span."))
+    if DOF_NAMES[model]:
+        out.append(_par("newmark_beta", "1", 0.25,
+                        "Newmark beta [-] of the wheelset integration (0.25: average "
+                        "acceleration)."))
+        out.append(_par("newmark_gamma", "1", 0.5, "Newmark gamma [-], >= 0.5."))
+    for i in range(WHEELSETS_PER_CAR):
+        k = i + 1
+        out.append(FmiVariable(
+            f"contact[{k}].w", "Real", "input", "continuous",
+            f"Rail elevation under wheelset {k} [m], positive downward, at the END of the "
+            "coming step (t + h).", "m", 0.0, group="w", index=i))
+        out.append(FmiVariable(
+            f"contact[{k}].v", "Real", "input", "continuous",
+            f"Time derivative of contact[{k}].w along the wheelset [m/s], positive downward, "
+            "at the END of the coming step (t + h).", "m/s", 0.0, group="v", index=i))
+    for i in range(WHEELSETS_PER_CAR):
+        k = i + 1
+        out.append(FmiVariable(
+            f"contact[{k}].x", "Real", "output", "continuous",
+            f"Position of wheelset {k} along the track from the entry support [m] at the "
+            "current time (leading wheelset first).", "m", group="x", index=i))
+        out.append(FmiVariable(
+            f"contact[{k}].F", "Real", "output", "continuous",
+            f"Vertical contact force of wheelset {k} on the rail [N], positive pressing down, "
+            "at the current time.", "N", group="F", index=i))
+    dofs = DOF_NAMES[model]
+    for i in range(WHEELSETS_PER_CAR):
+        for j, dof in enumerate(dofs):
+            k = i + 1
+            out.append(FmiVariable(
+                f"wheelset[{k}].{dof}.z", "Real", "output", "continuous",
+                f"Displacement of the {dof} mass of wheelset {k} from unstrained springs [m], "
+                "positive downward.", "m", group="z", index=i * len(dofs) + j))
+            out.append(FmiVariable(
+                f"wheelset[{k}].{dof}.a", "Real", "output", "continuous",
+                f"Acceleration of the {dof} mass of wheelset {k} [m/s2], positive downward.",
+                "m/s2", group="a", index=i * len(dofs) + j))
+    return tuple(out)
