@@ -26,7 +26,7 @@ def dask_client(workers: int = 2, scheduler: str | None = None):
     if not isinstance(workers, int) or workers < 1:
         raise ValueError(f"workers = {workers!r} must be a positive integer")
     cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                           dashboard_address=None, silence_logs=logging.WARNING)
+                           dashboard_address=":0", silence_logs=logging.WARNING)
     client = Client(cluster)
     try:
         yield client

@@ -250,15 +250,16 @@ def _verdict(flags):
 
 def write_report(results: list[dict], out_dir: Path, figures: dict, coupling: str,
                  total_wall_s: float, quick: bool = False) -> Path:
-    from .reproduce import SPEED_DELTA_KMH, STUDY_CASES, FINE_FACTOR
+    from .reproduce import FINE_FACTOR, QUICK_CASES, SPEED_DELTA_KMH, STUDY_CASES
     idx = _index(results)
-    spans = [s for s, *_ in STUDY_CASES if any(k[0] == s for k in idx)]
-    speeds = {s: v for s, _, v, _ in STUDY_CASES}
-    study_windows = {s: w for s, _, _, w in STUDY_CASES}
+    cases = QUICK_CASES if quick else STUDY_CASES
+    spans = [s for s, *_ in cases if any(k[0] == s for k in idx)]
+    speeds = {s: v for s, _, v, _ in cases}
+    study_windows = {s: w for s, _, _, w in cases}
     lines = ["# Reproduction of the reference study: railway load models on two steel spans", ""]
     if quick:
-        lines += ["**Quick variant** (shortened free vibration, fewer models): a smoke run, "
-                  "not the study.", ""]
+        lines += ["**Quick variant** (shorter trains, shortened free vibration, two models): "
+                  "a smoke run of the pipeline, not the study.", ""]
     lines += [
         "All runs: EN57 electric unit, Newmark average acceleration, mid-span sensor. "
         "Displacement and acceleration are **positive downward**. Acceleration is low-passed "
@@ -272,8 +273,9 @@ def write_report(results: list[dict], out_dir: Path, figures: dict, coupling: st
     for s in spans:
         r = idx.get((s, "mf", "cosim", "study", speeds[s])) or next(
             x for k, x in idx.items() if k[0] == s)
-        rows.append([s, f"{r['measures']['forced_window_s']:.2f}", f"{study_windows[s]:g}"])
-    lines += [_table(["span", "ours [s]", "study [s]"], rows), "",
+        study = "–" if study_windows[s] is None else f"{study_windows[s]:g}"
+        rows.append([s, r["case"]["composition"], f"{r['measures']['forced_window_s']:.2f}", study])
+    lines += [_table(["span", "train", "ours [s]", "study [s]"], rows), "",
               "The difference comes from the car geometry, which the study does not give "
               "(assumed: R 21.55 m, S 21.87 m over couplers, pivots 15.0 m, wheelbase 2.5 m).", ""]
     lines += ["## Table 1: EN57 parameters, derived by the code vs the study", "", table1(), "",

@@ -29,6 +29,13 @@ STUDY_CASES = (  # span, composition, speed [km/h], study forced window [s]
     ("KO30", "RSSR", 26.0, 15.5),
     ("Radunia", "RSR", 49.0, 5.3),
 )
+# The shortened smoke variant (--quick): shorter trains, short free vibration, two models.
+QUICK_CASES = (
+    ("KO30", "RS", 26.0, None),
+    ("Radunia", "R", 49.0, None),
+)
+QUICK_MODELS = ("mf", "tmo")
+QUICK_FREE_VIBRATION_S = 0.5
 FINE_FACTOR = 8
 SPEED_DELTA_KMH = 2.0
 DEFAULT_COUPLING = "iqn-ils"
@@ -150,8 +157,10 @@ def reproduce(out_dir: Path, fmu_dir: Path | None = None, workers: int = 2,
     out_dir.mkdir(parents=True, exist_ok=True)
     start = time.perf_counter()
     fmu_dir = ensure_fmus(fmu_dir)
-    cases = study_cases(free_vibration_s=0.5 if quick else None,
-                        models=("mf", "tmo") if quick else MODELS)
+    if quick:
+        cases = study_cases(QUICK_MODELS, QUICK_CASES, QUICK_FREE_VIBRATION_S)
+    else:
+        cases = study_cases()
     results = run_all(cases, fmu_dir, workers=workers, scheduler=scheduler, progress=progress,
                       coupling=coupling)
     write_timeseries(results, out_dir)
