@@ -31,6 +31,8 @@ from pythonfmu.fmi2slave import Fmi2Slave
 from pythonfmu.variables import Boolean, Integer, Real
 
 from .errors import BridgeError, BridgeInputError, BridgeParameterError
+from .irregularities import EntryStep, RailJoint, RandomIrregularity
+from .track import CompositeProfile, FlatProfile, RailProfile
 from .model import BridgeModel, BridgeState, NewmarkScheme
 from .parameters import PRESETS, BridgeParameters
 from .variables import DEFAULT_PRESET, bridge_variables
@@ -74,7 +76,7 @@ class BridgeSlave(Fmi2Slave):
         self._time = 0.0
         self._state: BridgeState | None = None
         self._x_last: np.ndarray | None = None
-        self._config = None      # (BridgeParameters, NewmarkScheme) the models are built for
+        self._config = None      # (BridgeParameters, NewmarkScheme, profile key, RailProfile)
         self._models: dict[float, BridgeModel] = {}
         self._active = np.ones(n)
         self._sensor_dofs = self._sensor_n = None
@@ -227,8 +229,11 @@ class BridgeSlave(Fmi2Slave):
                 "n_contacts", used, f"is a port count mismatch: this FMU was built with "
                 f"{self.n_ports} contact ports (rebuild with build.py --ports {used})")
         self._active = (np.arange(self.n_ports) < used).astype(float)
-        if self._config != (params, scheme):
-            self._config, self._models = (params, scheme), {}
+        profile_key = tuple(p[k] for k in PROFILE_PARAMETERS)
+        if self._config is None or self._config[:2] != (params, scheme) \
+                or self._config[2] != profile_key:
+            self._config, self._models = (params, scheme, profile_key,
+                                          rail_profile(p, params.span_m)), {}
             mesh = self._model(DEFAULT_STEP_S).mesh
             dofs, n, _, _ = mesh.interpolation([0.5 * params.span_m, params.sensor_position_m])
             self._sensor_dofs, self._sensor_n = dofs, n
@@ -243,8 +248,8 @@ class BridgeSlave(Fmi2Slave):
         if model is None:
             if len(self._models) >= MAX_CACHED_STEPS:
                 self._models.clear()
-            params, scheme = self._config
-            model = self._models[key] = BridgeModel(params, key, scheme)
+            params, scheme, _, profile = self._config
+            model = self._models[key] = BridgeModel(params, key, scheme, profile)
         return model
 
     def _initialise(self) -> None:
@@ -330,6 +335,32 @@ class BridgeSlave(Fmi2Slave):
     @staticmethod
     def _fmu_state_from_bytes(data: bytes):
         return _decode_state(data)
+
+
+PROFILE_PARAMETERS = ("entry_step_height_m", "entry_step_ramp_m", "rail_joint_x_m",
+                      "rail_joint_depth_m", "rail_joint_length_m", "track_irregularity_rms_m",
+                      "track_irregularity_seed", "track_irregularity_x_start_m",
+                      "track_irregularity_x_end_m")
+
+
+def rail_profile(p: dict, span_m: float) -> RailProfile:
+    """The rail profile of the track-effect parameters ``p`` (flat when all are off).
+
+    Raises BridgeParameterError (naming the FMI parameter) for invalid values.
+    """
+    parts: list[RailProfile] = []
+    if p["entry_step_height_m"] != 0.0:
+        parts.append(EntryStep(p["entry_step_height_m"], 0.0, p["entry_step_ramp_m"]))
+    if p["rail_joint_depth_m"] != 0.0:
+        x = p["rail_joint_x_m"]
+        if not 0.0 <= x <= span_m:
+            raise BridgeParameterError("rail_joint_x_m", x, f"must lie on the span [0, {span_m}] m")
+        parts.append(RailJoint(x, p["rail_joint_depth_m"], p["rail_joint_length_m"]))
+    if p["track_irregularity_rms_m"] != 0.0:
+        parts.append(RandomIrregularity(
+            p["track_irregularity_rms_m"], p["track_irregularity_x_start_m"],
+            p["track_irregularity_x_end_m"], seed=int(p["track_irregularity_seed"])))
+    return CompositeProfile(parts) if parts else FlatProfile()
 
 
 def _check_inputs(table, group: str, values: np.ndarray) -> None:

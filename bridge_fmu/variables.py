@@ -109,6 +109,27 @@ def _parameters() -> list[FmiVariable]:
             "Newmark beta [-] (0.25: average acceleration); unconditionally stable "
             "combinations only."),
         par("newmark_gamma", "1", 0.5, "Newmark gamma [-], >= 0.5."),
+        # Track effects (rail profile r(x), positive downward = dip); zero amplitude = off.
+        par("entry_step_height_m", "m", 0.0,
+            "Entry-joint step of the rail level [m]: rail on the span minus rail on the "
+            "approach, positive downward (> 0: the span's rail lies lower); 0 = no step."),
+        par("entry_step_ramp_m", "m", 0.3,
+            "Length over which the wheel rides across the entry step [m], > 0."),
+        par("rail_joint_x_m", "m", 0.5 * p.span_m,
+            "Position of a dipped rail joint from the entry support [m]."),
+        par("rail_joint_depth_m", "m", 0.0,
+            "Depth of the dipped rail joint [m], positive downward; 0 = no joint."),
+        par("rail_joint_length_m", "m", 1.0, "Length of the dipped zone of the joint [m], > 0."),
+        par("track_irregularity_rms_m", "m", 0.0,
+            "Standard deviation of a seeded random vertical rail profile (ORE B176 PSD shape, "
+            "wavelengths 1-25 m) over [x_start, x_end] [m]; 0 = no irregularity."),
+        par("track_irregularity_seed", None, 0,
+            "Seed of the random rail profile [-] (the same seed gives the same profile).",
+            "Integer"),
+        par("track_irregularity_x_start_m", "m", -15.0,
+            "Start of the irregular stretch [m] (on the approach; tapered to zero over 2 m)."),
+        par("track_irregularity_x_end_m", "m", p.span_m,
+            "End of the irregular stretch [m] (usually the span's exit support)."),
     ]
 
 

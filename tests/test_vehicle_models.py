@@ -248,3 +248,17 @@ def test_vehicle_non_finite_rail_input_is_a_named_error():
     w[2] = math.nan
     with pytest.raises(VehicleInputError, match="rail displacement"):
         vm.step(vm.static_state(), w, np.zeros(4))
+
+
+def test_payload_adds_carried_mass_and_relinearises_hertz():
+    from vehicle_fmu.cars import GRAVITY_M_S2, linearised_hertz_stiffness
+    car = en57_car("S")
+    loaded = car.with_payload(8000.0)
+    assert loaded.passenger_mass_kg == pytest.approx(car.passenger_mass_kg + 8000.0)
+    wheel_load = (car.body_mass_kg + car.passenger_mass_kg + 8000.0) * GRAVITY_M_S2 / 8
+    # scaling k_H by F^(1/3) equals deriving it afresh at the new wheel load
+    assert loaded.hertz_stiffness_N_per_m == pytest.approx(
+        linearised_hertz_stiffness(car.wheel_radius_m, wheel_load), rel=1e-12)
+    assert car.with_payload(0.0) is car
+    with pytest.raises(ValueError, match="negative carried mass"):
+        car.with_payload(-car.passenger_mass_kg - 1.0)

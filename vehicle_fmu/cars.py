@@ -94,6 +94,26 @@ class CarParameters:
         p, b = self.pivot_spacing_m, self.wheelbase_m
         return (a0, a0 + b, a0 + p, a0 + p + b)
 
+    def with_payload(self, mass_kg: float) -> "CarParameters":
+        """The car carrying ``mass_kg`` [kg] more (passengers, cargo; may be negative).
+
+        The payload rides as sprung mass like the passengers; the linearised
+        Hertz stiffness follows the static wheel load, k_H ∝ F^(1/3).
+        """
+        if not isinstance(mass_kg, (int, float)) or not math.isfinite(mass_kg):
+            raise VehicleParameterError(f"car {self.letter} payload mass_kg", mass_kg,
+                                        "must be a finite number")
+        if mass_kg == 0.0:
+            return self
+        carried = self.passenger_mass_kg + mass_kg
+        if carried < 0.0:
+            raise VehicleParameterError(
+                f"car {self.letter} payload mass_kg", mass_kg,
+                f"leaves a negative carried mass ({carried:g} kg)")
+        ratio = (self.body_mass_kg + carried) / self.total_mass_kg
+        return replace(self, passenger_mass_kg=carried,
+                       hertz_stiffness_N_per_m=self.hertz_stiffness_N_per_m * ratio ** (1 / 3))
+
     def with_overrides(self, **overrides) -> "CarParameters":
         known = {f.name for f in fields(self)}
         unknown = sorted(set(overrides) - known)

@@ -36,6 +36,7 @@ from .cars import WHEELSETS_PER_CAR, en57_car
 from .errors import VehicleError, VehicleInputError, VehicleParameterError
 from .load_models import LOAD_MODELS, wheelset_system
 from .model import VehicleModel, VehicleState
+from .wheels import WheelFlat
 from .variables import DEFAULT_CAR, DOF_NAMES, MODEL_CAR_FIELDS, vehicle_variables
 
 DEFAULT_STEP_S = 0.004
@@ -206,7 +207,8 @@ class VehicleSlave(Fmi2Slave):
         """Validate the parameters and (re)build the models when they changed."""
         p = self._par
         exposed = {f: p[f] for f in MODEL_CAR_FIELDS[self.load_model]}
-        car = replace(en57_car(DEFAULT_CAR), letter=self.instance_name, **exposed)
+        car = replace(en57_car(DEFAULT_CAR), letter=self.instance_name,
+                      **exposed).with_payload(p["payload_mass_kg"])
         beta, gamma = p.get("newmark_beta", 0.25), p.get("newmark_gamma", 0.5)
         for key, value in (("speed_m_s", p["speed_m_s"]), ("front_x0_m", p["front_x0_m"]),
                            ("newmark_beta", beta), ("newmark_gamma", gamma)):
@@ -218,6 +220,21 @@ class VehicleSlave(Fmi2Slave):
             self._config, self._models = (car, beta, gamma), {}
         self._speed = float(p["speed_m_s"])
         self._x0 = p["front_x0_m"] - np.array(car.axle_offsets_m)
+        self._flat = None
+        if p.get("wheel_flat_depth_m", 0.0) != 0.0:
+            wheelset = int(p["wheel_flat_wheelset"])
+            if not 1 <= wheelset <= WHEELSETS_PER_CAR:
+                raise VehicleParameterError("wheel_flat_wheelset", wheelset,
+                                            f"must lie in 1..{WHEELSETS_PER_CAR}")
+            self._flat = WheelFlat(p["wheel_flat_depth_m"], car.wheel_radius_m, wheelset - 1,
+                                   WHEELSETS_PER_CAR, first_contact_m=p["wheel_flat_phase_m"])
+
+    def _wheel_offset(self, time_s: float) -> tuple[np.ndarray | float, np.ndarray | float]:
+        """Wheel-flat offset [m] and its rate [m/s] at ``time_s``: added to the rail input."""
+        if self._flat is None:
+            return 0.0, 0.0
+        rolled = np.full(WHEELSETS_PER_CAR, self._speed * time_s)
+        return self._flat.offset_m(rolled), self._speed * self._flat.slope(rolled)
 
     def _model(self, step_size) -> VehicleModel:
         """The model for ``step_size`` [s] (equal to 12 digits: same model)."""
@@ -239,12 +256,13 @@ class VehicleSlave(Fmi2Slave):
         _check_inputs(self.table, "w", self._w_in)
         _check_inputs(self.table, "v", self._v_in)
         model = self._model(DEFAULT_STEP_S)
-        state = model.static_state(self._w_in.copy())
+        contact_w = self._w_in + self._wheel_offset(self._start_time)[0]
+        state = model.static_state(contact_w)
         s = self._system
         if s.n_dof == 0:
             F = s.static_force_N.copy()
         else:
-            F = s.contact_stiffness_N_m * (state.z[:, s.contact_dof] - self._w_in)
+            F = s.contact_stiffness_N_m * (state.z[:, s.contact_dof] - contact_w)
         self._publish(state, F, self._start_time)
         self._state, self._time = state, self._start_time
         self._dirty = False
@@ -267,7 +285,8 @@ class VehicleSlave(Fmi2Slave):
         _check_inputs(self.table, "w", self._w_in)
         _check_inputs(self.table, "v", self._v_in)
         model = self._model(h)
-        state, F = model.step(self._state, self._w_in.copy(), self._v_in.copy(), t + h)
+        d, dd = self._wheel_offset(t + h)
+        state, F = model.step(self._state, self._w_in + d, self._v_in + dd, t + h)
         self._publish(state, F, t + h)
         self._state, self._time = state, t + h
 

@@ -134,7 +134,20 @@ def vehicle_variables(model: str) -> tuple[FmiVariable, ...]:
     out.append(_par("front_x0_m", "m", -DEFAULT_APPROACH_M + car.axle_offsets_m[0],
                     "Position of the car's front coupler face at t = 0 [m], along the track "
                     "from the entry support of the span."))
+    out.append(_par("payload_mass_kg", "kg", 0.0,
+                    "Payload added to the car's carried mass [kg] (passengers, cargo; may be "
+                    "negative down to -passenger_mass_kg); the linearised Hertz stiffness "
+                    "follows the new static wheel load, k_H ~ F^(1/3)."))
     if DOF_NAMES[model]:
+        out.append(_par("wheel_flat_depth_m", "m", 0.0,
+                        "Depth of a wheel flat [m] on wheelset wheel_flat_wheelset: a versine "
+                        "dip of the wheel centre once per revolution; 0 = round wheels."))
+        out.append(FmiVariable(
+            "wheel_flat_wheelset", "Integer", "parameter", "fixed",
+            "Wheelset with the flat, 1..4 (1 leading) [-].", start=1, initial="exact",
+            group="parameter"))
+        out.append(_par("wheel_flat_phase_m", "m", 0.0,
+                        "Rolled distance from t = 0 at which the flat first meets the rail [m]."))
         out.append(_par("newmark_beta", "1", 0.25,
                         "Newmark beta [-] of the wheelset integration (0.25: average "
                         "acceleration)."))
