@@ -316,6 +316,7 @@ class BridgeSlave(Fmi2Slave):
                 self._fail(f"fmi2SetFMUstate refused: {problem}")
                 return
             self._mode, self._failed, self._error = state["mode"], state["failed"], state["error"]
+            reconfigure = state["params"] != self._par or self._config is None
             self._par = dict(state["params"])
             self._start_time, self._time = state["start_time"], state["time"]
             for name in ("x", "F", "w", "v", "sensors"):
@@ -323,8 +324,8 @@ class BridgeSlave(Fmi2Slave):
             self._x_last = None if state["x_last"] is None else np.array(state["x_last"])
             self._state = None if state["uva"] is None else BridgeState.from_vector(state["uva"])
             self._dirty = self._mode == "init"
-            if self._mode == "step" and not self._failed:
-                self._configure()
+            if self._mode == "step" and not self._failed and reconfigure:
+                self._configure()  # a rollback keeps the parameters: nothing to rebuild
         except Exception as exc:  # noqa: BLE001
             self._fail(f"fmi2SetFMUstate failed: {exc!r}")
 

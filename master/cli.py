@@ -49,6 +49,8 @@ def scenario_from_args(args):
 
 
 def _cmd_run(args) -> int:
+    if args.ssp is not None:
+        return _cmd_run_ssp(args)
     scenario = scenario_from_args(args)
     if args.solver == "monolithic":
         from .monolithic import run_monolithic
@@ -57,13 +59,15 @@ def _cmd_run(args) -> int:
         from .cosim import run_cosim
         runner = lambda: run_cosim(scenario, coupling=args.coupling,
                                    rel_tol=args.rel_tol, abs_tol=args.abs_tol,
-                                   max_iterations=args.max_iterations)
+                                   max_iterations=args.max_iterations,
+                                   extrapolation=args.extrapolation, fmu_dir=args.fmu_dir,
+                                   record_vehicles=True)
     try:
         result = runner()
     except SimulationError as exc:
         if exc.partial is not None and args.output is not None:
             path = exc.partial.write_csv(args.output)
-            print(f"error: {exc}\npartial record written to {path}", file=sys.stderr)
+            print(f"partial record written to {path}", file=sys.stderr)
         raise
     if args.output is not None:
         path = result.write_csv(args.output)
@@ -72,6 +76,26 @@ def _cmd_run(args) -> int:
     summary = result.metadata.get("coupling_summary")
     if summary:
         print(summary)
+    return 0
+
+
+def _cmd_run_ssp(args) -> int:
+    """``run --ssp FILE``: co-simulate an SSP package or SSD as it stands."""
+    from .cosim import run_ssp
+    try:
+        result = run_ssp(args.ssp, coupling=args.coupling, step_s=args.time_step_s,
+                         rel_tol=args.rel_tol, abs_tol=args.abs_tol,
+                         max_iterations=args.max_iterations, extrapolation=args.extrapolation)
+    except SimulationError as exc:
+        if exc.partial is not None and args.output is not None:
+            print(f"partial record written to {exc.partial.write_csv(args.output)}",
+                  file=sys.stderr)
+        raise
+    if args.output is not None:
+        path = result.write_csv(args.output)
+        print(f"wrote {path} ({len(result.time_s)} rows, {args.ssp}, "
+              f"{result.metadata['wall_time_s']:.2f} s)")
+    print(result.metadata["coupling_summary"])
     return 0
 
 
@@ -115,6 +139,13 @@ def create_parser() -> argparse.ArgumentParser:
     run.add_argument("--rel-tol", type=float, default=1e-10, help="relative interface residual")
     run.add_argument("--abs-tol", type=float, default=1e-12, help="absolute interface residual")
     run.add_argument("--max-iterations", type=int, default=50, help="per communication step")
+    run.add_argument("--extrapolation", choices=("zoh", "linear", "quadratic"), default=None,
+                     help="input predictor (default: zoh for explicit, linear for implicit "
+                          "couplings)")
+    run.add_argument("--fmu-dir", type=Path, default=None,
+                     help="folder of the built FMUs for --solver cosim (default: fmus/)")
+    run.add_argument("--ssp", type=Path, default=None,
+                     help="co-simulate this .ssp/.ssd as it stands (instead of a scenario)")
     run.add_argument("-o", "--output", type=Path, help="CSV file to write")
     run.set_defaults(execute=_cmd_run)
 
@@ -126,7 +157,12 @@ def create_parser() -> argparse.ArgumentParser:
 
     acc = sub.add_parser("accuracy", help="co-simulation versus monolithic accuracy table")
     acc.add_argument("-o", "--output", type=Path, default=Path("results/accuracy"))
-    acc.add_argument("--quick", action="store_true", help="fewer step sizes (smoke run)")
+    acc.add_argument("--quick", action="store_true",
+                     help="one car, short free vibration, three step sizes (smoke run)")
+    acc.add_argument("--fmu-dir", type=Path, default=None,
+                     help="folder of the built FMUs (default: fmus/)")
+    acc.add_argument("--workers", type=int, default=None,
+                     help="worker processes (default: up to 2)")
     acc.set_defaults(execute=_cmd_accuracy)
 
     rep = sub.add_parser("reproduce", help="the reference study through the FMUs, with report")

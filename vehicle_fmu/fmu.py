@@ -319,6 +319,7 @@ class VehicleSlave(Fmi2Slave):
                 self._fail(f"fmi2SetFMUstate refused: {problem}")
                 return
             self._mode, self._failed, self._error = state["mode"], state["failed"], state["error"]
+            reconfigure = state["params"] != self._par or self._config is None
             self._par = dict(state["params"])
             self._start_time, self._time = state["start_time"], state["time"]
             for name in ("w_in", "v_in", "x", "F", "z", "a"):
@@ -326,8 +327,8 @@ class VehicleSlave(Fmi2Slave):
             self._state = None if state["zzdzdd"] is None else VehicleState.from_vector(
                 state["zzdzdd"], tuple(state["shape"]))
             self._dirty = self._mode == "init"
-            if self._mode == "step" and not self._failed:
-                self._configure()
+            if self._mode == "step" and not self._failed and reconfigure:
+                self._configure()  # a rollback keeps the parameters: nothing to rebuild
         except Exception as exc:  # noqa: BLE001
             self._fail(f"fmi2SetFMUstate failed: {exc!r}")
 

@@ -1,0 +1,128 @@
+"""``python -m master bench cosim``: co-simulation speed on the KO30/RSSR/tmo passage.
+
+One run prints, per coupling algorithm, the wall time per simulated second,
+the real-time factor, the iterations per step and the ratio to the
+monolithic solver; then the ratio of this master's explicit Jacobi to
+libcosim (libcosimpy) running the same SSP package with its fixed-step
+(Jacobi, zero-order hold) algorithm at the same step, given in integer
+nanoseconds.  An explicit scheme that diverges is reported as such, with
+the time it reached.
+"""
+from __future__ import annotations
+
+import logging
+import tempfile
+import time
+from pathlib import Path
+
+from .errors import SimulationError
+
+log = logging.getLogger(__name__)
+
+# (name, extrapolation, rel_tol): implicit schemes at the CLI default tolerance, and
+# IQN-ILS also at a looser one to show what the tolerance costs.
+BENCH_ALGORITHMS = (("jacobi", "zoh", None), ("jacobi", "linear", None),
+                    ("gauss-seidel", "zoh", None), ("aitken", "linear", 1e-10),
+                    ("iqn-ils", "linear", 1e-10), ("newton", "linear", 1e-10),
+                    ("iqn-ils", "linear", 1e-6))
+
+
+def bench_scenario():
+    from .scenario import scenario_from_presets
+    return scenario_from_presets("KO30", "RSSR", 26.0, "tmo")
+
+
+def time_libcosim(ssp_path: Path, step_s: float, n_steps: int) -> float:
+    """Wall time [s] of libcosim's fixed-step run of an SSP package, or raise RuntimeError.
+
+    Loading the FMUs is included, as it is in this master's timings.
+    """
+    from libcosimpy.CosimExecution import CosimExecution
+    from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
+    from .extract import safe_extract
+    log_output_level(CosimLogLevel.WARNING)
+    step_ns = int(round(step_s * 1e9))
+    with tempfile.TemporaryDirectory(prefix="vbi_libcosim_") as tmp:
+        folder = safe_extract(ssp_path, Path(tmp) / "ssp")
+        start = time.perf_counter()
+        execution = CosimExecution.from_ssp_file(str(folder), step_size=step_ns)
+        ok = execution.simulate_until(n_steps * step_ns)
+        wall = time.perf_counter() - start
+        del execution
+    if not ok:
+        raise RuntimeError("libcosim simulate_until failed")
+    return wall
+
+
+def time_libcosim_isolated(ssp_path: Path, step_s: float, n_steps: int) -> float:
+    """:func:`time_libcosim` in a fresh interpreter.
+
+    libcosim and fmpy loading the same Python FMUs in one process corrupted
+    the heap at exit in a trial, so the libcosim run gets its own process.
+    """
+    import subprocess
+    import sys
+    cmd = [sys.executable, "-m", "master.bench_cosim", str(ssp_path), repr(step_s), str(n_steps)]
+    done = subprocess.run(cmd, capture_output=True, text=True, timeout=3600,
+                          cwd=str(Path(__file__).resolve().parents[1]))
+    lines = [l for l in done.stdout.splitlines() if l.startswith("libcosim_wall_s=")]
+    if done.returncode != 0 or not lines:
+        tail = (done.stderr or done.stdout).strip().splitlines()[-3:]
+        raise RuntimeError(f"libcosim run failed (exit {done.returncode}): {' | '.join(tail)}")
+    return float(lines[-1].split("=", 1)[1])
+
+
+def bench_cosim(fmu_dir=None, scenario=None) -> str:
+    """The benchmark table as text (see the module docstring)."""
+    from .cosim import run_cosim
+    from .fmu_build import ensure_fmus
+    from .monolithic import run_monolithic
+    from .ssp import write_ssp
+    sc = scenario or bench_scenario()
+    fmu_dir = Path(fmu_dir) if fmu_dir is not None else ensure_fmus(None)
+    sim_s = sc.n_steps * sc.time_step_s
+    t0 = time.perf_counter()
+    run_monolithic(sc, progress=False)
+    mono = time.perf_counter() - t0
+    lines = [f"bench cosim: {sc.describe()}, {sc.n_steps} steps, {sim_s:.2f} s simulated",
+             f"{'solver':30s} {'wall [s]':>9s} {'s/sim-s':>9s} {'x real time':>11s} "
+             f"{'it/step':>8s} {'/ monolithic':>12s}",
+             f"{'monolithic':30s} {mono:9.3f} {mono / sim_s:9.4f} {sim_s / mono:11.1f} "
+             f"{'':>8s} {1.0:12.1f}"]
+    ours_jacobi = None
+    for name, extrapolation, rel_tol in BENCH_ALGORITHMS:
+        label = f"{name} ({extrapolation}" + (f", tol {rel_tol:g})" if rel_tol else ")")
+        t0 = time.perf_counter()
+        try:
+            res = run_cosim(sc, coupling=name, extrapolation=extrapolation, fmu_dir=fmu_dir,
+                            rel_tol=rel_tol or 1e-10, progress=False)
+            wall = time.perf_counter() - t0
+            it = res["coupling_iterations"][1:].mean()
+            lines.append(f"{label:30s} {wall:9.3f} {wall / sim_s:9.4f} {sim_s / wall:11.1f} "
+                         f"{it:8.2f} {wall / mono:12.1f}")
+            if name == "jacobi" and extrapolation == "zoh":
+                ours_jacobi = wall
+        except SimulationError as exc:
+            wall = time.perf_counter() - t0
+            reached = exc.partial.time_s[-1] if exc.partial is not None else float("nan")
+            per = wall / reached if reached > 0 else float("nan")
+            lines.append(f"{label:30s} unstable: stopped at t = {reached:.3f} s "
+                         f"({per:.4f} s per simulated s until then)")
+    with tempfile.TemporaryDirectory(prefix="vbi_bench_") as tmp:
+        ssp = write_ssp(sc, Path(tmp) / "bench.ssp", fmu_dir)
+        try:
+            lib = time_libcosim_isolated(Path(ssp), sc.time_step_s, sc.n_steps)
+            lines.append(f"{'libcosim fixed-step (zoh)':30s} {lib:9.3f} {lib / sim_s:9.4f} "
+                         f"{sim_s / lib:11.1f} {1.0:8.2f} {lib / mono:12.1f}")
+            if ours_jacobi is not None:
+                lines.append(f"our jacobi (zoh) / libcosim = {ours_jacobi / lib:.2f} "
+                             "(aim: <= 1.5)")
+        except Exception as exc:  # libcosim is an optional comparison
+            lines.append(f"libcosim: not run ({exc})")
+    return "\n".join(lines)
+
+
+if __name__ == "__main__":  # child process of time_libcosim_isolated
+    import sys
+    wall = time_libcosim(Path(sys.argv[1]), float(sys.argv[2]), int(sys.argv[3]))
+    print(f"libcosim_wall_s={wall!r}", flush=True)

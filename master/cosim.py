@@ -1,0 +1,236 @@
+"""Co-simulation runs: a system, a coupling algorithm, observers, a time loop.
+
+* :func:`simulate` runs any :class:`~master.ssd.SystemDescription` with a
+  coupling algorithm and records chosen columns.
+* :func:`run_cosim` runs a scenario: it writes the scenario's SSP package
+  with :func:`master.ssp.write_ssp` into a temporary folder and loads it
+  through the same SSD reader as any SSP file (one code path), with the
+  bridge first in the serial order.
+* :func:`run_ssp` runs an ``.ssp``/``.ssd`` file as it stands.
+
+Whatever happens, every FMU instance is terminated and freed, and a run
+that stops early raises its typed error (a
+:class:`~master.errors.SimulationError` subclass) with ``exc.partial`` set
+to the rows recorded so far, marked incomplete.
+"""
+from __future__ import annotations
+
+import contextlib
+import logging
+import re
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from .coupling import CouplingAlgorithm, create_algorithm
+from .cosim_errors import CosimSetupError
+from .errors import SimulationError
+from .observers import Column, CouplingStatistics, Observer, TimeSeriesObserver
+from .progress import progress_bar
+from .results import SimulationResult
+from .ssd import SystemDescription, open_system_description
+from .system import System
+
+log = logging.getLogger(__name__)
+
+from .ssp import BRIDGE, BRIDGE_FMU  # instance name / FMU file stem of the span
+_PORT = re.compile(r"^contact\[(\d+)\]\.(\w+)$")
+
+
+def make_algorithm(coupling, rel_tol=1e-10, abs_tol=1e-12, max_iterations=50,
+                   extrapolation=None, **options) -> CouplingAlgorithm:
+    """An algorithm instance from a registry name (or the instance itself)."""
+    if isinstance(coupling, CouplingAlgorithm):
+        return coupling
+    return create_algorithm(coupling, rel_tol=rel_tol, abs_tol=abs_tol,
+                            max_iterations=max_iterations, extrapolation=extrapolation, **options)
+
+
+def simulate(description: SystemDescription, algorithm: CouplingAlgorithm, step_s: float,
+             n_steps: int, columns: list[Column], start_time_s: float | None = None,
+             factory=None, order=None, observers: tuple[Observer, ...] = (),
+             progress: bool | None = None, label: str = "", metadata: dict | None = None
+             ) -> SimulationResult:
+    """Run ``n_steps`` communication steps of ``step_s`` [s]; returns the recorded columns.
+
+    Raises the run's :class:`~master.errors.SimulationError` subclass with
+    ``partial`` set if a step fails; set-up errors
+    (:class:`~master.cosim_errors.CosimSetupError`) are raised before any step.
+    """
+    if not (isinstance(n_steps, int) and n_steps >= 1):
+        raise ValueError(f"n_steps = {n_steps!r} must be a positive integer")
+    if not step_s > 0:
+        raise ValueError(f"step_s = {step_s!r} must be positive")
+    t0 = description.start_time_s if start_time_s is None else float(start_time_s)
+    recorder = TimeSeriesObserver(columns, n_steps, step_s, t0)
+    stats = CouplingStatistics(algorithm.describe())
+    watchers = (recorder, stats) + tuple(observers)
+    meta = dict(metadata or {})
+    meta.update(solver="cosim", coupling=algorithm.name, coupling_settings=algorithm.describe(),
+                time_step_s=step_s, sign_convention="vertical displacement and acceleration "
+                "positive downward")
+    start = time.perf_counter()
+    complete = False
+    n_done = 0
+    system = None
+    try:
+        system = System(description, factory=factory, order=order)
+        algorithm.setup(system)
+        values = system.initialize(t0, t0 + n_steps * step_s)
+        algorithm.initialize(values, t0)
+        for w in watchers:
+            w.simulation_initialized(system, t0, algorithm.values)
+        for n in progress_bar(range(n_steps), enabled=progress, desc=label or algorithm.name):
+            report = algorithm.do_step(n, step_s)
+            for w in watchers:
+                w.step_complete(system, report, algorithm.values)
+            n_done = n + 1
+        complete = True
+    except SimulationError as exc:
+        wall = time.perf_counter() - start
+        meta.update(wall_time_s=wall, stopped_at_step=n_done, error=str(exc),
+                    coupling_summary=stats.summary(wall, algorithm.implicit))
+        exc.partial = recorder.result(False, meta)
+        log.info("%s stopped after %d of %d steps: %s", label or algorithm.name, n_done,
+                  n_steps, exc)
+        raise
+    finally:
+        if system is not None:
+            for w in watchers:
+                try:
+                    w.simulation_ended(system, complete)
+                except Exception as exc:  # an observer must not mask the run's outcome
+                    log.warning("observer %r failed at the end: %s", w, exc)
+            system.close()
+    wall = time.perf_counter() - start
+    meta.update(wall_time_s=wall, coupling_summary=stats.summary(wall, algorithm.implicit),
+                coupling_statistics=stats.as_dict())
+    return recorder.result(True, meta)
+
+
+# -- scenarios ----------------------------------------------------------------------
+
+@contextlib.contextmanager
+def scenario_system(scenario, fmu_dir: str | Path | None = None):
+    """Yield the scenario's :class:`SystemDescription`, via an SSP written to a temp folder.
+
+    ``fmu_dir`` None means the project's ``fmus/`` (built by
+    :func:`master.fmu_build.ensure_fmus` if missing or older than the sources).
+    """
+    from .ssp import write_ssp
+    if fmu_dir is None:  # the project's fmus/ folder, built when missing or stale
+        from .fmu_build import ensure_fmus
+        fmu_dir = ensure_fmus(None)
+    fmu_dir = Path(fmu_dir)
+    if not (fmu_dir / f"{BRIDGE_FMU}.fmu").is_file():
+        raise CosimSetupError(f"no {BRIDGE_FMU}.fmu in {fmu_dir}: build the FMUs first "
+                              "(python build.py)")
+    with tempfile.TemporaryDirectory(prefix="vbi_scenario_") as tmp:
+        path = Path(tmp) / f"{scenario.name}.ssp"
+        written = write_ssp(scenario, path, fmu_dir)
+        with open_system_description(written if written is not None else path) as desc:
+            yield desc
+
+
+def vbi_columns(description: SystemDescription, scenario=None,
+                record_vehicles: bool = False) -> list[Column]:
+    """Recorded columns of a bridge–train system, named as the monolithic solver's.
+
+    ``displacement_m``, ``acceleration_m_s2``, ``velocity_m_s``: the span at
+    the scenario's sensor (mid-span unless ``sensor_x_m`` is set), then
+    ``F_axleNN_N`` and ``w_axleNN_m`` per bridge contact port in use and, with
+    ``record_vehicles``, the wheelset DOFs ``z_<dof>_axleNN_m``,
+    ``a_<dof>_axleNN_m_s2``.
+    """
+    sensor = "midspan"
+    if scenario is not None and scenario.bridge.sensor_x_m is not None:
+        sensor = "sensor"
+    cols = [Column("displacement_m", BRIDGE, f"{sensor}.w"),
+            Column("acceleration_m_s2", BRIDGE, f"{sensor}.a"),
+            Column("velocity_m_s", BRIDGE, f"{sensor}.v")]
+    axles = {}
+    for c in description.connections:
+        if c.end_element == BRIDGE:
+            m = _PORT.match(c.end_connector)
+            if m and m.group(2) == "F":
+                axles[int(m.group(1))] = (c.start_element, int(_PORT.match(c.start_connector).group(1)))
+    for j in sorted(axles):
+        cols.append(Column(f"F_axle{j:02d}_N", BRIDGE, f"contact[{j}].F"))
+    for j in sorted(axles):
+        cols.append(Column(f"w_axle{j:02d}_m", BRIDGE, f"contact[{j}].w"))
+    if record_vehicles and scenario is not None:
+        from .monolithic import DOF_NAMES
+        for dof in DOF_NAMES[scenario.model]:
+            for j in sorted(axles):
+                car, i = axles[j]
+                cols.append(Column(f"z_{dof}_axle{j:02d}_m", car, f"wheelset[{i}].{dof}.z"))
+                cols.append(Column(f"a_{dof}_axle{j:02d}_m_s2", car, f"wheelset[{i}].{dof}.a"))
+    return cols
+
+
+def scenario_metadata(scenario) -> dict:
+    return dict(scenario=scenario.describe(), bridge=scenario.bridge.name,
+                composition=scenario.train.composition, model=scenario.model,
+                speed_kmh=scenario.speed_kmh, sensor_x_m=scenario.bridge.sensor_position_m,
+                entry_time_s=scenario.entry_time_s, exit_time_s=scenario.exit_time_s)
+
+
+def serial_order(description: SystemDescription) -> list[str]:
+    """Bridge first, then the cars in description order (axle positions/forces iterated)."""
+    names = [c.name for c in description.components]
+    return ([BRIDGE] if BRIDGE in names else []) + [n for n in names if n != BRIDGE]
+
+
+def run_cosim(scenario, coupling="iqn-ils", rel_tol: float = 1e-10, abs_tol: float = 1e-12,
+              max_iterations: int = 50, extrapolation=None, fmu_dir=None,
+              progress: bool | None = None, record_vehicles: bool = False,
+              description: SystemDescription | None = None, factory=None,
+              **options) -> SimulationResult:
+    """Co-simulate one passage; the result has the monolithic solver's leading columns.
+
+    ``coupling`` is a registry name (``jacobi``, ``gauss-seidel``, ``aitken``,
+    ``iqn-ils``, ``newton``, ``fixed-point``) or a
+    :class:`~master.coupling.CouplingAlgorithm`; ``rel_tol`` [-],
+    ``abs_tol`` [SI unit of each quantity] and ``max_iterations`` apply to
+    implicit schemes, ``extrapolation`` (zoh/linear) to the predictor and
+    ``options`` to the algorithm's constructor.  ``description`` and
+    ``factory`` replace the FMUs (tests run in-process stand-ins that way).
+    ``metadata['coupling_summary']`` holds the iteration report.
+    """
+    algorithm = make_algorithm(coupling, rel_tol, abs_tol, max_iterations, extrapolation, **options)
+    meta = scenario_metadata(scenario)
+    label = f"{scenario.describe()} [{algorithm.name}]"
+
+    def go(desc):
+        return simulate(desc, algorithm, scenario.time_step_s, scenario.n_steps,
+                        vbi_columns(desc, scenario, record_vehicles), 0.0, factory,
+                        serial_order(desc), progress=progress, label=label, metadata=meta)
+
+    if description is not None:
+        return go(description)
+    with scenario_system(scenario, fmu_dir) as desc:
+        return go(desc)
+
+
+def run_ssp(path: str | Path, coupling="jacobi", step_s: float | None = None,
+            stop_time_s: float | None = None, order=None, progress: bool | None = None,
+            **algorithm_options) -> SimulationResult:
+    """Co-simulate an ``.ssp``/``.ssd`` as written, recording the bridge columns it has.
+
+    ``step_s`` and ``stop_time_s`` default to the SSD's fixed-step annotation
+    and default experiment.
+    """
+    algorithm = make_algorithm(coupling, **algorithm_options)
+    with open_system_description(path) as desc:
+        stop = stop_time_s if stop_time_s is not None else desc.stop_time_s
+        step_s = step_s if step_s is not None else desc.step_size_s
+        if step_s is None or stop is None:
+            raise CosimSetupError(f"{path}: give the {'step size' if step_s is None else 'stop time'}"
+                                  " (the SSD does not define it)")
+        n = int(np.ceil((stop - desc.start_time_s) / step_s - 1e-9))
+        return simulate(desc, algorithm, step_s, n, vbi_columns(desc),
+                        order=order or serial_order(desc), progress=progress,
+                        label=f"{Path(path).name} [{algorithm.name}]",
+                        metadata={"ssp": str(path)})

@@ -1,0 +1,211 @@
+"""Interface quasi-Newton coupling with an inverse Jacobian from least squares (IQN-ILS).
+
+The scheme of Degroote et al. as preCICE implements it: with residuals
+r_k = x̃_k − x_k (x̃ = H(x)), the columns
+
+    V = [Δr_k ...],   W = [Δx̃_k ...]    (differences of consecutive iterates)
+
+collected in this and the last ``reused_time_windows`` steps, newest first,
+give the update
+
+    α = argmin ‖V α + r_k‖₂,     x_{k+1} = x̃_k + W α.
+
+The least-squares problem is solved on values scaled per quantity (value
+preconditioner) through a QR decomposition; the QR2 filter (Haelterman et
+al.) drops a column whose part orthogonal to the newer columns is smaller
+than ``filter_limit`` times its norm, QR1 one whose |R_ii| is smaller than
+``filter_limit``·‖R‖.  Without columns (the first iteration of the first
+step) the update is constant under-relaxation x + ω₀·r.
+"""
+from __future__ import annotations
+
+import logging
+from collections import deque
+
+import numpy as np
+from scipy.linalg import solve_triangular
+
+from .base import ImplicitCoupling
+
+log = logging.getLogger(__name__)
+
+FILTERS = ("QR2", "QR1", "none")
+
+
+def qr2_filter(V: np.ndarray, limit: float):
+    """QR2 filter: (kept column indices, Q, R of the kept columns), columns in priority order.
+
+    A column is dropped when its part orthogonal to the kept columns before
+    it is smaller than ``limit`` times its norm; with Householder QR that
+    part's norm is |R_jj|, so the test costs one QR per dropped column.
+    """
+    norms = np.sqrt(np.einsum("ij,ij->j", V, V))
+    keep = [j for j in range(V.shape[1]) if norms[j] > 0 and np.isfinite(norms[j])]
+    while keep:
+        Q, R = np.linalg.qr(V[:, keep])
+        bad = np.flatnonzero(np.abs(np.diag(R)) < limit * norms[keep])
+        if bad.size == 0:
+            return keep, Q, R
+        del keep[int(bad[0])]
+    return keep, None, None
+
+
+def qr1_filter(V: np.ndarray, limit: float):
+    """QR1 filter: drop columns with |R_ii| < limit·‖R‖_F, one at a time; as :func:`qr2_filter`."""
+    keep = [j for j in range(V.shape[1]) if np.linalg.norm(V[:, j]) > 0]
+    while keep:
+        Q, R = np.linalg.qr(V[:, keep])
+        bad = np.flatnonzero(np.abs(np.diag(R)) < limit * np.linalg.norm(R))
+        if bad.size == 0:
+            return keep, Q, R
+        del keep[int(bad[0])]
+    return keep, None, None
+
+
+def no_filter(V: np.ndarray, limit: float):
+    keep = list(range(V.shape[1]))
+    Q, R = np.linalg.qr(V)
+    return keep, Q, R
+
+
+_FILTER_FUNCTIONS = {"QR2": qr2_filter, "QR1": qr1_filter, "none": no_filter}
+
+
+class IqnIlsCoupling(ImplicitCoupling):
+    """IQN-ILS quasi-Newton coupling with reuse of past steps and a QR filter.
+
+    Parameters
+    ----------
+    initial_relaxation : float
+        ω₀ in (0, 1] [-] of the first iteration when no columns exist.
+    reused_time_windows : int
+        Past steps whose columns stay in the least-squares system (≥ 0).
+    max_used_iterations : int
+        Column limit (the oldest columns are dropped first); at most the
+        number of unknowns is used.
+    filter : str
+        ``"QR2"`` (default), ``"QR1"`` or ``"none"``.
+    filter_limit : float
+        Threshold of the filter [-].
+    """
+
+    name = "iqn-ils"
+
+    def __init__(self, initial_relaxation: float = 0.1, reused_time_windows: int = 8,
+                 max_used_iterations: int = 100, filter: str = "QR2",
+                 filter_limit: float = 1e-2, **kwargs):
+        super().__init__(**kwargs)
+        if not isinstance(initial_relaxation, (int, float)) or not 0 < initial_relaxation <= 1:
+            raise ValueError(f"initial_relaxation = {initial_relaxation!r} must lie in (0, 1]")
+        if not isinstance(reused_time_windows, int) or reused_time_windows < 0:
+            raise ValueError(f"reused_time_windows = {reused_time_windows!r} must be an integer >= 0")
+        if not isinstance(max_used_iterations, int) or max_used_iterations < 1:
+            raise ValueError(f"max_used_iterations = {max_used_iterations!r} must be an integer >= 1")
+        if filter not in FILTERS:
+            raise ValueError(f"filter = {filter!r} is unknown (known: {', '.join(FILTERS)})")
+        if not 0 <= filter_limit < 1:
+            raise ValueError(f"filter_limit = {filter_limit!r} must lie in [0, 1)")
+        self.initial_relaxation = float(initial_relaxation)
+        self.reused_time_windows = reused_time_windows
+        self.max_used_iterations = max_used_iterations
+        self.filter = filter
+        self.filter_limit = float(filter_limit)
+        # Columns, newest first: (Δr, Δx̃); window_cols[0] counts the current step's.
+        self._V: deque[np.ndarray] = deque()
+        self._W: deque[np.ndarray] = deque()
+        self._window_cols: deque[int] = deque()
+        self._prev = None
+        self.filtered_columns = 0
+
+    def describe(self) -> str:
+        return (super().describe() + f", {self.reused_time_windows} reused steps, "
+                f"{self.filter} filter {self.filter_limit:g}")
+
+    def setup(self, system) -> None:
+        super().setup(system)
+        self._V.clear()
+        self._W.clear()
+        self._window_cols.clear()
+        self._prev = None
+
+    @property
+    def columns(self) -> int:
+        return len(self._V)
+
+    def begin_window(self) -> None:
+        self._window_cols.appendleft(0)
+        self._prev = None
+
+    def _add_column(self, x, xt) -> None:
+        r = xt - x
+        if self._prev is not None:
+            r_prev, xt_prev = self._prev
+            dr, dxt = r - r_prev, xt - xt_prev
+            if np.any(dr != 0):
+                limit = min(self.max_used_iterations, len(x))
+                if len(self._V) >= limit:
+                    self._drop_oldest()
+                self._V.appendleft(dr)
+                self._W.appendleft(dxt)
+                self._window_cols[0] += 1
+        self._prev = (r, xt.copy())
+
+    def _drop_oldest(self) -> None:
+        self._V.pop()
+        self._W.pop()
+        for i in range(len(self._window_cols) - 1, -1, -1):
+            if self._window_cols[i] > 0:
+                self._window_cols[i] -= 1
+                break
+        while len(self._window_cols) > 1 and self._window_cols[-1] == 0:
+            self._window_cols.pop()
+
+    def next_iterate(self, x, xt, iteration, t, h):
+        self._add_column(x, xt)
+        r = xt - x
+        if not self._V:
+            return x + self.initial_relaxation * r
+        w = self.scaling.weights
+        V = np.array(self._V).T * w[:, None]
+        keep, Q, R = _FILTER_FUNCTIONS[self.filter](V, self.filter_limit)
+        if len(keep) < V.shape[1]:
+            self._remove_columns(sorted(set(range(V.shape[1])) - set(keep)))
+        if not keep:
+            return x + self.initial_relaxation * r
+        alpha = solve_triangular(R, -(Q.T @ (w * r)))
+        W = np.array(self._W).T
+        update = xt + W @ alpha
+        if self.reused_time_windows == 0 and iteration == 1:
+            while len(self._window_cols) > 1:
+                self._pop_window()
+        return update
+
+    def _remove_columns(self, indices) -> None:
+        """Drop columns by index (0 = newest), keeping the per-window counts right."""
+        self.filtered_columns += len(indices)
+        V, W = list(self._V), list(self._W)
+        # owner window of each column
+        owners = []
+        for wi, count in enumerate(self._window_cols):
+            owners += [wi] * count
+        for j in sorted(indices, reverse=True):
+            del V[j], W[j]
+            self._window_cols[owners[j]] -= 1
+        self._V, self._W = deque(V), deque(W)
+
+    def end_window(self, x, xt, iterations) -> None:
+        if iterations > 1:
+            self._add_column(x, xt)
+        if self._window_cols and self._window_cols[0] == 0:
+            self._window_cols.popleft()  # a step without columns does not count as reused
+        # Finished steps kept; with no reuse the last one serves the next step's first
+        # iteration only (preCICE's behaviour) and is dropped after it.
+        keep = max(self.reused_time_windows, 1)
+        while len(self._window_cols) > keep:
+            self._pop_window()
+
+    def _pop_window(self) -> None:
+        count = self._window_cols.pop()
+        for _ in range(count):
+            self._V.pop()
+            self._W.pop()

@@ -1,0 +1,128 @@
+"""The co-simulation master on the real FMUs (fmpy), loaded through the scenario's SSP."""
+from __future__ import annotations
+
+import math
+import re
+import zipfile
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from master.cosim import run_cosim, run_ssp
+from master.cosim_errors import ComponentError, SystemDescriptionError
+from master.monolithic import run_monolithic
+from master.scenario import scenario_from_presets
+from master.ssp import write_ssp
+
+pytestmark = pytest.mark.integration
+
+
+def short(bridge="Radunia", composition="R", model="tmo", free_vibration_s=0.2, speed_kmh=None,
+          **kw):
+    """A short passage: one car, 1 m approach, short free vibration, the preset's step."""
+    speed = speed_kmh or (26.0 if bridge == "KO30" else 49.0)
+    sc = scenario_from_presets(bridge, composition, speed, model, **kw)
+    return replace(sc, free_vibration_s=free_vibration_s, approach_m=1.0)
+
+
+def rel_l2(a, b):
+    return float(np.linalg.norm(a - b) / np.linalg.norm(b))
+
+
+@pytest.mark.parametrize("model", ["mf", "mm", "smo", "tmo"])
+def test_iqn_ils_on_fmus_matches_monolithic(built_fmus, model):
+    sc = short(model=model)
+    ref = run_monolithic(sc, progress=False)
+    res = run_cosim(sc, coupling="iqn-ils", fmu_dir=built_fmus, progress=False,
+                    record_vehicles=True)
+    assert res.complete
+    assert rel_l2(res.displacement_m, ref.displacement_m) < 1e-6
+    assert rel_l2(res.acceleration_m_s2, ref.acceleration_m_s2) < 1e-6
+    for col in ref.columns:
+        if col.startswith(("F_axle", "w_axle", "z_", "a_")):
+            assert col in res.columns
+            scale = max(np.linalg.norm(ref[col]), 1e-12)
+            assert np.linalg.norm(res[col] - ref[col]) / scale < 1e-6, col
+
+
+@pytest.mark.parametrize("coupling", ["aitken", "newton"])
+def test_other_implicit_couplings_on_fmus(built_fmus, coupling):
+    sc = short(bridge="KO30", model="tmo", speed_kmh=60.0, free_vibration_s=0.1)
+    ref = run_monolithic(sc, progress=False)
+    res = run_cosim(sc, coupling=coupling, fmu_dir=built_fmus, progress=False)
+    assert rel_l2(res.displacement_m, ref.displacement_m) < 1e-6
+    assert rel_l2(res.acceleration_m_s2, ref.acceleration_m_s2) < 1e-6
+
+
+@pytest.mark.parametrize("coupling", ["aitken", "iqn-ils", "newton"])
+def test_moving_force_one_iteration_on_fmus(built_fmus, coupling):
+    res = run_cosim(short(model="mf", composition="RS"), coupling=coupling, fmu_dir=built_fmus,
+                    progress=False)
+    assert np.all(res["coupling_iterations"][2:] == 1)
+
+
+def test_explicit_first_order_on_fmus(built_fmus):
+    sc = short(model="smo")
+    errs = []
+    for h in (sc.time_step_s, sc.time_step_s / 2):
+        s = sc.with_time_step(h)
+        ref = run_monolithic(s, progress=False)
+        res = run_cosim(s, coupling="jacobi", fmu_dir=built_fmus, progress=False)
+        errs.append(rel_l2(res.displacement_m, ref.displacement_m))
+    assert errs[0] > 1e-5 and math.log2(errs[0] / errs[1]) > 0.9
+
+
+def test_diverging_fmu_stops_run_with_partial_csv(built_fmus, tmp_path):
+    """Explicit Gauss–Seidel of the two-mass model blows up; the car FMU reports it."""
+    sc = short(model="tmo", free_vibration_s=1.0)
+    with pytest.raises(ComponentError) as info:
+        run_cosim(sc, coupling="gauss-seidel", fmu_dir=built_fmus, progress=False)
+    exc = info.value
+    assert exc.function == "fmi2DoStep" and exc.status == "error"
+    assert exc.component in ("car1", "bridge") and "diverged" in str(exc)
+    assert exc.time_s > 0
+    from master.component import _MESSAGES
+    assert not _MESSAGES  # every instance was freed (each unregisters its logger buffer)
+    path = exc.partial.write_csv(tmp_path / "gs.csv")
+    assert path.name == "gs.partial.csv"
+    head = path.read_text().splitlines()[0]
+    assert head.startswith("time_s,displacement_m,acceleration_m_s2")
+
+
+def test_run_ssp_package(built_fmus, tmp_path):
+    sc = short(model="smo")
+    ssp = write_ssp(sc, tmp_path / "s.ssp", built_fmus)
+    ref = run_cosim(sc, coupling="iqn-ils", fmu_dir=built_fmus, progress=False)
+    res = run_ssp(ssp, coupling="iqn-ils", step_s=sc.time_step_s,
+                  stop_time_s=sc.n_steps * sc.time_step_s)
+    np.testing.assert_allclose(res.displacement_m, ref.displacement_m, rtol=0, atol=1e-15)
+
+
+def _unpacked(ssp, folder):
+    with zipfile.ZipFile(ssp) as zf:
+        zf.extractall(folder)
+    return folder / "SystemStructure.ssd"
+
+
+def test_mismatched_unit_in_ssd_is_refused(built_fmus, tmp_path):
+    sc = short(model="mf")
+    ssd = _unpacked(write_ssp(sc, tmp_path / "s.ssp", built_fmus), tmp_path / "pkg")
+    text, count = re.subn(r'(<ssd:Connector name="contact\[1\]\.F" kind="input">\s*<ssc:Real)',
+                          r'\1 unit="kN"', ssd.read_text(), count=1)
+    assert count == 1
+    ssd.write_text(text)
+    with pytest.raises(SystemDescriptionError, match="mismatched units") as info:
+        run_ssp(tmp_path / "pkg", step_s=sc.time_step_s, stop_time_s=0.1)
+    assert "bridge.contact[1].F" in str(info.value) and "kN" in str(info.value)
+
+
+def test_missing_connection_in_ssd_is_refused(built_fmus, tmp_path):
+    sc = short(model="mf")
+    ssd = _unpacked(write_ssp(sc, tmp_path / "s.ssp", built_fmus), tmp_path / "pkg")
+    lines = [l for l in ssd.read_text().splitlines()
+             if 'endConnector="contact[2].w"' not in l]
+    ssd.write_text("\n".join(lines))
+    with pytest.raises(SystemDescriptionError, match="missing connection") as info:
+        run_ssp(tmp_path / "pkg", step_s=sc.time_step_s, stop_time_s=0.1)
+    assert "car1.contact[2].w" in str(info.value)

@@ -1,0 +1,55 @@
+"""Explicit Jacobi and Gauss–Seidel couplings: first-order coupling error, divergence reported."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from master.cosim import run_cosim
+from master.cosim_errors import ComponentError
+from master.monolithic import run_monolithic
+from mock_components import MockFactory, mock_description, short_scenario
+
+
+def coupling_error(sc, coupling, extrapolation):
+    ref = run_monolithic(sc, progress=False)
+    res = run_cosim(sc, coupling=coupling, extrapolation=extrapolation,
+                    description=mock_description(sc), factory=MockFactory(sc), progress=False)
+    assert np.all(res["coupling_iterations"][1:] == 1)
+    return float(np.linalg.norm(res.displacement_m - ref.displacement_m)
+                 / np.linalg.norm(ref.displacement_m))
+
+
+@pytest.mark.parametrize("coupling", ["jacobi", "gauss-seidel"])
+@pytest.mark.parametrize("model", ["mf", "smo"])
+def test_explicit_error_falls_at_least_first_order(coupling, model):
+    sc = short_scenario(bridge="Radunia", model=model, free_vibration_s=0.2)
+    e1 = coupling_error(sc, coupling, "zoh")
+    e2 = coupling_error(sc.with_time_step(sc.time_step_s / 2), coupling, "zoh")
+    assert e1 > 1e-5          # an explicit coupling does make an error ...
+    assert math.log2(e1 / e2) > 0.9   # ... that halves (at least) with the step
+
+
+def test_linear_extrapolation_beats_zero_order_hold():
+    sc = short_scenario(bridge="Radunia", model="smo", free_vibration_s=0.2)
+    assert coupling_error(sc, "jacobi", "linear") < 0.5 * coupling_error(sc, "jacobi", "zoh")
+
+
+def test_unstable_explicit_coupling_stops_with_partial_record(tmp_path):
+    """The stiff moving-mass contact blows up under explicit Jacobi at 4 ms."""
+    sc = short_scenario(bridge="Radunia", model="mm", free_vibration_s=0.2)
+    factory = MockFactory(sc)
+    with pytest.raises(ComponentError) as info:
+        run_cosim(sc, coupling="jacobi", description=mock_description(sc), factory=factory,
+                  progress=False)
+    exc = info.value
+    assert exc.function == "fmi2DoStep" and exc.component in factory.instances
+    assert "diverged" in str(exc) and "t = " in str(exc)
+    part = exc.partial
+    assert part is not None and not part.complete
+    assert 1 < len(part.time_s) < sc.n_steps + 1
+    assert np.all(np.isfinite(part.displacement_m))
+    path = part.write_csv(tmp_path / "run.csv")
+    assert path.name == "run.partial.csv" and not (tmp_path / "run.csv").exists()
+    assert all(c.closed for c in factory.instances.values())
