@@ -104,7 +104,8 @@ def run_case(case: Case, fmu_dir: str, coupling: str = DEFAULT_COUPLING) -> dict
                 time_s=result.time_s, displacement_m=result.displacement_m,
                 acceleration_m_s2=result.acceleration_m_s2, filtered_acceleration_m_s2=acc_f,
                 coupling_summary=result.metadata.get("coupling_summary", ""),
-                iterations_per_step=result.metadata.get("mean_iterations_per_step"),
+                iterations_per_step=result.metadata.get("coupling_statistics", {}).get(
+                    "iterations_mean"),
                 entry_time_s=scenario.entry_time_s, exit_time_s=scenario.exit_time_s,
                 time_step_s=scenario.time_step_s, lowpass_hz=scenario.lowpass_hz)
 
