@@ -7,6 +7,9 @@ bench       benchmarks that print a table (``bench monolithic``, ``bench cosim``
 accuracy    co-simulation versus monolithic reference over algorithms and steps
 reproduce   the main job: the reference study through the FMUs, figures and report
 sweep       speed sweeps on dask.distributed: resonance diagrams and design checks
+synth       write a synthetic measurement campaign with a hidden effect
+diagnose    sim-to-real gap diagnosis of a measurement campaign
+blind       blind test of the diagnosis on drawn hidden truths
 
 Every vertical quantity written is positive downward.
 """
@@ -179,6 +182,9 @@ def create_parser() -> argparse.ArgumentParser:
 
     from .sweep import add_sweep_parser
     add_sweep_parser(sub)
+
+    from .diagnosis.cli import add_diagnosis_parsers
+    add_diagnosis_parsers(sub)
     return parser
 
 

@@ -1,0 +1,112 @@
+"""Confirming the verdict's before/after numbers by the co-simulation of the FMUs.
+
+The candidates are calibrated and scored with the monolithic solver; this
+step reruns the baseline and the verdict's calibrated model on the held-out
+passages through ``master.cosim.run_cosim`` (the FMUs coupled by the
+co-simulation master, one dask task per run) and reports the held-out gap
+before and after from the co-simulation, and how closely the co-simulated
+signals agree with the monolithic ones.  It never fakes a result: when the
+co-simulation is not available, or the FMUs cannot represent the effect (a
+rail profile or a wheel defect: the FMUs have no such parameter yet), the
+confirmation says so and why.
+"""
+from __future__ import annotations
+
+import logging
+import time
+
+import numpy as np
+
+from .gap import gap_of
+from .models import scenario_for
+from .signals import model_on_grid
+
+log = logging.getLogger(__name__)
+
+COUPLING = "iqn-ils"
+# Agreement of co-simulation and monolithic signals (max |difference| / max |signal|).
+AGREE_DISPLACEMENT = 1e-3
+AGREE_ACCELERATION = 2e-2
+
+
+def _cosim():
+    try:
+        from ..cosim import run_cosim
+    except ImportError as exc:
+        return None, f"master.cosim.run_cosim is not available ({exc})"
+    return run_cosim, None
+
+
+def verdict_setup(ctx, verdict: str, chosen: dict):
+    """The verdict's calibrated setup, rebuilt from its reported parameters and nuisance."""
+    from ..effects import apply_effect
+    p = dict(chosen["parameters"])
+    p.update({k: v for k, v in chosen.get("nuisance", {}).items() if k in ("wheelset", "phase_m")})
+    if verdict == "wheel_flat":
+        p["path"] = "flight"
+    if verdict == "track_irregularity":
+        from bridge_fmu.irregularities import BSplineProfile
+        n = chosen["nuisance"]
+        p["profile"] = BSplineProfile(n["profile_x0_m"], n["profile_spacing_m"],
+                                      n["profile_coefficients_m"])
+    return apply_effect(ctx.setup, verdict, p)
+
+
+def _cosim_task(ctx, item):
+    setup, index, coupling = item
+    run_cosim, why = _cosim()
+    p = ctx.passages[index]
+    res = run_cosim(scenario_for(setup, p), coupling=coupling)
+    return model_on_grid(res.time_s, res.displacement_m, res.acceleration_m_s2, p.n,
+                         p.time_step_s, setup.lowpass_hz, setup.acceleration_gain)
+
+
+def confirm_with_cosim(ctx, verdict: str, scored, executor=None, coupling: str = COUPLING) -> dict:
+    """Held-out gap before/after from the co-simulation, or the reason it cannot be had."""
+    run_cosim, why = _cosim()
+    if run_cosim is None:
+        return {"status": "unavailable", "reason": why}
+    chosen = next((c for c in scored if c["effect"] == verdict and c.get("status") == "ok"), None)
+    setups = {"before": ctx.setup}
+    monolithic = {"before": [ctx.baseline[i] for i in ctx.holdout]}
+    if chosen is not None:
+        setups["after"] = verdict_setup(ctx, verdict, chosen)
+        monolithic["after"] = chosen["holdout_predictions"]
+    for setup in setups.values():
+        if setup.profile is not None:
+            return {"status": "not_confirmable",
+                    "reason": "the bridge FMU has no rail-profile parameter (needed by "
+                              f"{verdict}); run_cosim takes none"}
+        if setup.wheel_flat is not None:
+            return {"status": "not_confirmable",
+                    "reason": "the vehicle FMUs have no wheel-defect parameter (needed by "
+                              "wheel_flat); run_cosim takes none"}
+    start = time.perf_counter()
+    items = [(setup, i, coupling) for setup in setups.values() for i in ctx.holdout]
+    try:
+        if executor is not None:
+            runs = executor.map(_cosim_task, ctx, items)
+        else:
+            runs = [_cosim_task(ctx, item) for item in items]
+    except Exception as exc:  # reported, never allowed to hide the verdict
+        log.warning("co-simulation confirmation failed: %s", exc)
+        return {"status": "failed", "reason": f"{type(exc).__name__}: {exc}"}
+    out = {"status": "ok", "coupling": coupling, "passages": [p.id for p in ctx.held()]}
+    n = len(ctx.holdout)
+    worst = [0.0, 0.0]
+    for k, label in enumerate(setups):
+        preds = runs[k * n:(k + 1) * n]
+        out[f"holdout_{label}"] = gap_of(ctx.held(), preds)
+        out[f"holdout_{label}_monolithic"] = gap_of(ctx.held(), monolithic[label])
+        for y_c, y_m in zip(preds, monolithic[label]):
+            for c in range(2):
+                scale = max(float(np.abs(y_m[c]).max()), 1e-300)
+                worst[c] = max(worst[c], float(np.abs(y_c[c] - y_m[c]).max()) / scale)
+    out["max_relative_difference"] = {"displacement": worst[0], "acceleration": worst[1]}
+    if worst[0] > AGREE_DISPLACEMENT or worst[1] > AGREE_ACCELERATION:
+        out["status"] = "disagrees"
+        out["reason"] = ("co-simulated and monolithic signals differ by more than "
+                         f"{AGREE_DISPLACEMENT:g} (displacement) / {AGREE_ACCELERATION:g} "
+                         "(acceleration) of their maxima")
+    out["wall_time_s"] = time.perf_counter() - start
+    return out

@@ -1,0 +1,103 @@
+"""synth → diagnose end to end on small campaigns (serial executor, a subset of candidates)."""
+import argparse
+import json
+
+import numpy as np
+import pytest
+
+from master.diagnosis import calibrate
+from master.diagnosis.cli import add_diagnosis_parsers
+from master.diagnosis.diagnose import diagnose
+from master.diagnosis.sensitivity import ProfileInputs, column_responses
+from master.diagnosis.synth import answer_path_for, synthesize
+from master.effects import passage_scenario
+from master.monolithic import run_monolithic
+from master.diagnosis.synth import base_setup
+
+SHARED_KEYS = {"format", "campaign", "baseline_model", "verdict", "confounded_with", "location",
+               "gap", "candidates"}
+CANDIDATES = ["entry_step", "rail_joint", "damping"]
+
+
+def _parser():
+    parser = argparse.ArgumentParser()
+    add_diagnosis_parsers(parser.add_subparsers(dest="command"))
+    return parser
+
+
+@pytest.fixture(scope="module")
+def step_campaign(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("e2e") / "step"
+    args = _parser().parse_args(["synth", "--bridge", "KO30", "--train", "RS", "--effect",
+                                 "entry_step", "--param", "height_m=0.005", "--speeds", "30,45,60",
+                                 "--seed", "3", "-o", str(folder)])
+    assert args.execute(args) == 0
+    return folder
+
+
+def test_synth_writes_the_campaign_and_a_separate_answer(step_campaign):
+    assert (step_campaign / "campaign.json").exists()
+    assert sorted(p.name for p in step_campaign.iterdir()) == ["campaign.json", "p01.csv",
+                                                               "p02.csv", "p03.csv"]
+    answer = json.loads(answer_path_for(step_campaign).read_text())
+    assert answer["effect"] == "entry_step" and answer["parameters"] == {"height_m": 0.005}
+    meta = json.loads((step_campaign / "campaign.json").read_text())
+    assert "entry_step" not in json.dumps(meta)
+
+
+def test_diagnosis_recovers_the_entry_step(step_campaign, tmp_path):
+    out = tmp_path / "diag"
+    report = diagnose(step_campaign, out, scheduler="serial", candidates=CANDIDATES, confirm=False)
+    assert SHARED_KEYS <= set(report)
+    assert report["format"] == "vbi-diagnosis/1"
+    assert report["verdict"] == "entry_step" and report["confounded_with"] == []
+    best = report["candidates"][0]
+    assert best["effect"] == "entry_step"
+    assert best["parameters"]["height_m"] == pytest.approx(0.005, rel=0.1)
+    assert report["gap"]["holdout_after"] < 0.5 * report["gap"]["holdout_before"]
+    for c in report["candidates"]:
+        assert {"effect", "parameters", "holdout_before", "holdout_after", "shrink"} <= set(c)
+    assert set(report["location"]) == {"channel", "window", "band_hz"}
+    assert report["location"]["channel"] in ("displacement", "acceleration")
+    assert report["location"]["window"] in ("approach", "entry", "forced", "exit", "free")
+    on_disk = json.loads((out / "report.json").read_text())
+    assert on_disk["verdict"] == "entry_step"
+    for name in ("report.md", "gap_heatmap.png", "residual_tf.png", "holdout_overlay.png"):
+        assert (out / name).stat().st_size > 0
+
+
+def test_a_failing_candidate_is_reported_and_the_others_finish(step_campaign, monkeypatch):
+    def broken(ctx):
+        raise RuntimeError("simulated solver blow-up")
+    monkeypatch.setitem(calibrate.FITTERS, "damping", broken)
+    report = diagnose(step_campaign, None, scheduler="serial", candidates=["damping", "entry_step"],
+                      confirm=False)
+    failed = [c for c in report["candidates"] if c["effect"] == "damping"]
+    assert failed and failed[0]["status"] == "failed" and "blow-up" in failed[0]["error"]
+    assert failed[0]["holdout_after"] is None
+    assert report["verdict"] == "entry_step"
+
+
+@pytest.mark.xfail(strict=True, reason="known defect (issue 6 open): on a clean campaign the "
+                   "gap left by the truth's non-linear contact and finer step exceeds the noise "
+                   "floor, so the verdict is 'unexplained' instead of 'none'")
+def test_no_effect_gives_no_verdict(tmp_path):
+    folder = tmp_path / "clean"
+    synthesize(folder, "KO30", "RS", (40, 60), (), seed=5)
+    report = diagnose(folder, None, scheduler="serial", candidates=["entry_step", "damping"],
+                      confirm=False)
+    assert report["verdict"] == "none"
+    assert report["gap"]["holdout_after"] == report["gap"]["holdout_before"]
+
+
+def test_column_responses_superpose_exactly():
+    setup = base_setup("KO30", "RS", "tmo")
+    sc = passage_scenario(setup, 50.0, -0.5, 7.0)
+    from bridge_fmu.irregularities import EntryStep, RailJoint
+    profiles = [EntryStep(0.003), RailJoint(11.0, 0.002)]
+    cols = column_responses(sc, ProfileInputs(profiles))
+    base = run_monolithic(sc, progress=False)
+    for k, p in enumerate(profiles):
+        full = run_monolithic(sc, profile=p, progress=False)
+        diff = full.acceleration_m_s2 - base.acceleration_m_s2
+        np.testing.assert_allclose(cols.acceleration_m_s2[:, k], diff, atol=1e-8 * np.abs(diff).max())

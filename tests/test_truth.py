@@ -1,0 +1,75 @@
+"""The field simulator (master/truth.py): Hertz contact with loss of contact, finer step."""
+import numpy as np
+import pytest
+
+from bridge_fmu.irregularities import EntryStep, RailJoint
+from master.effects import passage_scenario
+from master.monolithic import run_monolithic
+from master.truth import ContactLaw, hertz_constants, run_truth
+from master.diagnosis.synth import base_setup
+
+
+def _scenario(model="tmo", speed=60.0, composition="RS"):
+    return passage_scenario(base_setup("KO30", composition, model), speed, -0.5, 6.5)
+
+
+@pytest.mark.parametrize("model", ["tmo", "mm"])
+def test_linear_contact_equals_the_monolithic_solver(model):
+    sc = _scenario(model)
+    profile = RailJoint(12.0, 0.002) + EntryStep(0.001)
+    truth = run_truth(sc, profile=profile, contact="linear", substeps=1)
+    mono = run_monolithic(sc, profile=profile, progress=False)
+    for col in ("displacement_m", "acceleration_m_s2", "F_axle03_N", "w_axle05_m"):
+        scale = np.abs(mono[col]).max()
+        np.testing.assert_allclose(truth[col], mono[col], atol=1e-8 * scale, err_msg=col)
+
+
+def test_hertz_law_is_the_inverse_of_its_compression():
+    sc = _scenario()
+    G = hertz_constants(sc)
+    law = ContactLaw("hertz", G, np.full(G.size, 1e9))
+    F = np.linspace(1e3, 2e5, G.size)
+    force, stiffness = law.force(law.compression(F))
+    np.testing.assert_allclose(force, F, rtol=1e-12)
+    # tangent stiffness = 1.5·F^(1/3)/G per wheel, two wheels
+    np.testing.assert_allclose(stiffness, 2 * 1.5 * (F / 2) ** (1 / 3) / G, rtol=1e-12)
+    assert law.force(np.array([-1e-4]))[0][0] == 0.0
+
+
+def test_hertz_truth_is_close_to_the_linear_model_on_a_smooth_track():
+    sc = _scenario(speed=40.0)
+    truth = run_truth(sc, contact="hertz", substeps=4, record_every=4)
+    mono = run_monolithic(sc, progress=False)
+    n = min(truth.time_s.size, mono.time_s.size)
+    np.testing.assert_allclose(truth.time_s[:n], mono.time_s[:n], atol=1e-12)
+    w = mono.displacement_m[:n]
+    assert np.abs(truth.displacement_m[:n] - w).max() < 2e-3 * np.abs(w).max()
+    assert truth.metadata["steps_with_lifted_wheel"] == 0
+
+
+def test_loss_of_contact_happens_when_it_should():
+    """A deep dip at speed lifts the wheels (F = 0, never < 0); a shallow one does not."""
+    sc = _scenario("mm", speed=60.0, composition="R")
+    deep, shallow = RailJoint(10.0, 0.006, length_m=0.6), RailJoint(10.0, 0.0002, length_m=0.6)
+    lin = run_monolithic(sc, profile=deep, progress=False)
+    F_lin = np.array([lin[f"F_axle{i:02d}_N"] for i in range(1, 5)])
+    assert F_lin.min() < 0.0          # the linear spring would pull the wheel down: tension
+    hz = run_truth(sc, profile=deep, contact="hertz", substeps=4)
+    F = np.array([hz[f"F_axle{i:02d}_N"] for i in range(1, 5)])
+    assert F.min() == 0.0 and hz.metadata["steps_with_lifted_wheel"] > 0
+    lifted = F == 0.0
+    # no wheel lifts before the leading axle reaches the dip (x = 10 ± 0.3 m); the leading
+    # axle itself lifts there
+    x_lead = sc.axle_positions_m(hz.time_s)[:, 0]
+    first = np.flatnonzero(lifted.any(axis=0))[0]
+    assert 9.7 <= x_lead[first] <= 11.0
+    assert 9.7 <= x_lead[np.flatnonzero(lifted[0])[0]] <= 11.0
+    calm = run_truth(sc, profile=shallow, contact="hertz", substeps=4)
+    assert calm.metadata["steps_with_lifted_wheel"] == 0
+    F_calm = np.array([calm[f"F_axle{i:02d}_N"] for i in range(1, 5)])
+    assert F_calm.min() > 0.0
+
+
+def test_unsupported_load_model_is_an_error():
+    with pytest.raises(ValueError, match="contact spring"):
+        run_truth(_scenario("mf"))
