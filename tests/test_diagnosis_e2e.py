@@ -78,9 +78,6 @@ def test_a_failing_candidate_is_reported_and_the_others_finish(step_campaign, mo
     assert report["verdict"] == "entry_step"
 
 
-@pytest.mark.xfail(strict=True, reason="known defect (issue 6 open): on a clean campaign the "
-                   "gap left by the truth's non-linear contact and finer step exceeds the noise "
-                   "floor, so the verdict is 'unexplained' instead of 'none'")
 def test_no_effect_gives_no_verdict(tmp_path):
     folder = tmp_path / "clean"
     synthesize(folder, "KO30", "RS", (40, 60), (), seed=5)

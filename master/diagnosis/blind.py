@@ -272,8 +272,8 @@ def summarise(results: list[CaseResult]) -> dict:
     perr = [r.parameter_error for r in results if r.parameter_error is not None]
     pairs = [(r.shrink, r.oracle_shrink) for r in results
              if r.kind in ("clear", "confounded") and r.oracle_shrink is not None]
-    labels = sorted({r.truth for r in results} | {r.verdict for r in results})
-    matrix = {t: {v: sum(1 for r in results if r.truth == t and r.verdict == v) for v in labels}
+    verdicts = sorted({r.verdict for r in results})
+    matrix = {t: {v: sum(1 for r in results if r.truth == t and r.verdict == v) for v in verdicts}
               for t in sorted({r.truth for r in results})}
     med = lambda xs: float(np.median(xs)) if xs else math.nan
     return {

@@ -34,6 +34,7 @@ from dataclasses import dataclass
 from .gap import breakdown, gap_of, improvement_z
 
 NONE_MARGIN = 0.25
+UNEXPLAINED_MARGIN = 1.0
 Z_MIN = 5.0
 EXPLAINED_MIN = 0.6
 Z_SEP = 3.0
@@ -45,6 +46,7 @@ NESTED = {"track_irregularity": ("entry_step", "rail_joint")}
 @dataclass(frozen=True)
 class Thresholds:
     none_margin: float = NONE_MARGIN
+    unexplained_margin: float = UNEXPLAINED_MARGIN
     z_min: float = Z_MIN
     explained_min: float = EXPLAINED_MIN
     z_sep: float = Z_SEP
@@ -52,7 +54,8 @@ class Thresholds:
     z_worse: float = Z_WORSE
 
     def as_dict(self) -> dict:
-        return dict(none_margin=self.none_margin, z_min=self.z_min,
+        return dict(none_margin=self.none_margin, unexplained_margin=self.unexplained_margin,
+                    z_min=self.z_min,
                     explained_min=self.explained_min, z_sep=self.z_sep, sep_min=self.sep_min,
                     z_worse=self.z_worse)
 
@@ -105,6 +108,13 @@ def decide(held, base, bd, scored, thresholds: Thresholds = Thresholds()) -> dic
                   and c["shrink"] > 0 and min(c["z_channels"]) >= -t.z_worse]
     if not qualifying:
         best = ok[0] if ok else None
+        if before ** 2 <= (1.0 + t.unexplained_margin) * floor ** 2:
+            out["verdict"] = "none"
+            out["reasons"].append(
+                f"held-out gap {before:.4g} is close to the floor {floor:.4g} and no candidate "
+                f"explains the small excess: it is taken for model form and noise "
+                f"(an 'unexplained' verdict needs gap² > {1 + t.unexplained_margin:g}·floor²)")
+            return out
         out["verdict"] = "unexplained"
         out["reasons"].append(
             "no candidate removes a significant and large share of the held-out gap above the "
