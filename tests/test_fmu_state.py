@@ -74,6 +74,24 @@ def test_serialised_state_continues_in_a_fresh_instance(built_fmus, open_fmu, na
     assert fresh.errors() == []
 
 
+def test_serialised_state_brings_its_parameters_into_another_instance(built_fmus, open_fmu):
+    """A car restored from a state of a differently parametrised car continues as that car."""
+    outputs = [f"contact[{j}].{q}" for j in range(1, 5) for q in "xF"]
+    source = open_fmu(built_fmus / "TwoMassOscillator.fmu", "a")
+    source.initialise(speed_m_s=20.0, payload_mass_kg=3000.0)
+    _run(source, _car_inputs, outputs, 0, 10)
+    data = source.slave.serializeFMUstate(source.slave.getFMUstate())
+    first = _run(source, _car_inputs, outputs, 10, 10)
+
+    other = open_fmu(built_fmus / "TwoMassOscillator.fmu", "b")
+    other.initialise()
+    _run(other, _car_inputs, outputs, 0, 10)
+    other.slave.setFMUstate(other.slave.deSerializeFMUstate(data))
+    assert other.get("speed_m_s", "payload_mass_kg") == [20.0, 3000.0]
+    assert _run(other, _car_inputs, outputs, 10, 10) == first
+    assert other.errors() == []
+
+
 def test_restoring_an_earlier_state_recovers_from_an_error(built_fmus, open_fmu):
     fmu = open_fmu(built_fmus / "Bridge.fmu", "a")
     fmu.initialise()

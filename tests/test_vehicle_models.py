@@ -13,6 +13,7 @@ from bridge_fmu import bridge_preset
 from vehicle_fmu import (EN57_STUDY_TABLE, GRAVITY_M_S2, LOAD_MODELS, CarParameters, Train,
                          VehicleModel, VehicleState, en57_car, parse_composition, wheelset_system)
 from vehicle_fmu.errors import VehicleInputError, VehicleParameterError
+from vehicle_fmu.model import newmark_coefficients
 
 MODELS = sorted(LOAD_MODELS)
 
@@ -133,6 +134,60 @@ def test_contact_law_is_the_step_force(model):
     q = system.contact_stiffness_N_m * w + system.contact_damping_N_s_m * wd
     np.testing.assert_allclose(F, F_p - D * q, rtol=1e-9)
     assert np.all((D > 0) & (D < 1))
+
+
+@pytest.mark.parametrize("model", ["mm", "smo", "tmo"])
+@pytest.mark.parametrize("beta, gamma", [(0.25, 0.5), (0.3025, 0.6)])
+def test_step_is_newmarks_method_on_the_wheelset_equations(model, beta, gamma):
+    """The precomputed affine step equals Newmark's method written out per wheelset.
+
+    M z̈' + C ż' + K z' = g − e·F', F' = k_c·(z'_c − w) + c_c·(ż'_c − ẇ), with
+    z̈' = a0·(z' − z) − a2·ż − a3·z̈ and ż' = a1·(z' − z) − a4·ż − a5·z̈.
+    """
+    rng = np.random.default_rng(11)
+    s = wheelset_system(model, en57_car("S"))
+    h = 0.003
+    vm = VehicleModel(s, h, beta, gamma)
+    a0, a1, a2, a3, a4, a5 = newmark_coefficients(beta, gamma, h)
+    shape, j = (s.n_wheelsets, s.n_dof), s.contact_dof
+    z = vm.static_state().z + 1e-3 * rng.standard_normal(shape)
+    zd, zdd = 1e-2 * rng.standard_normal(shape), rng.standard_normal(shape)
+    w, wd = 1e-3 * rng.standard_normal(4), 1e-2 * rng.standard_normal(4)
+    new, F = vm.step(VehicleState(z, zd, zdd), w, wd)
+    for i in range(s.n_wheelsets):
+        M, C, K = s.mass_kg[i], s.damping_N_s_m[i], s.stiffness_N_m[i]
+        kc, cc = s.contact_stiffness_N_m[i], s.contact_damping_N_s_m[i]
+        e = np.eye(s.n_dof)[j]
+        hist_a = a0 * z[i] + a2 * zd[i] + a3 * zdd[i]   # z̈' = a0·z' − hist_a
+        hist_v = a1 * z[i] + a4 * zd[i] + a5 * zdd[i]   # ż' = a1·z' − hist_v
+        A = K + a0 * M + a1 * C + (kc + a1 * cc) * np.outer(e, e)
+        rhs = s.weight_N[i] + M @ hist_a + C @ hist_v + e * (kc * w[i] + cc * (wd[i] + hist_v[j]))
+        z_ref = np.linalg.solve(A, rhs)
+        zdd_ref, zd_ref = a0 * z_ref - hist_a, a1 * z_ref - hist_v
+        F_ref = kc * (z_ref[j] - w[i]) + cc * (zd_ref[j] - wd[i])
+        # the written-out form loses a0·ε·|z| in z̈ and a1·ε·|z| in ż by cancellation
+        eps = np.finfo(float).eps * np.max(np.abs(z))
+        np.testing.assert_allclose(new.z[i], z_ref, rtol=1e-13, atol=0)
+        np.testing.assert_allclose(new.zd[i], zd_ref, rtol=1e-12, atol=10 * a1 * eps)
+        np.testing.assert_allclose(new.zdd[i], zdd_ref, rtol=1e-12, atol=10 * a0 * eps)
+        assert F[i] == pytest.approx(F_ref, rel=1e-12)
+    q = s.contact_stiffness_N_m * w + s.contact_damping_N_s_m * wd
+    given_q = vm.step_with_contact_input(VehicleState(z, zd, zdd), q)
+    np.testing.assert_allclose(given_q.as_vector(), new.as_vector(), rtol=1e-13, atol=1e-18)
+
+
+def test_vehicle_state_is_immutable_and_owns_its_arrays():
+    z = np.zeros((4, 2))
+    state = VehicleState(z, z + 1.0, z + 2.0)
+    z[0, 0] = 5.0                                   # the state copied its inputs
+    assert state.z[0, 0] == 0.0 and state.zdd[3, 1] == 2.0
+    with pytest.raises(ValueError, match="read-only"):
+        state.zd[0, 0] = 5.0
+    with pytest.raises(AttributeError, match="immutable"):
+        state.z = z
+    np.testing.assert_array_equal(state.as_vector(), np.repeat([0.0, 1.0, 2.0], 8))
+    with pytest.raises(ValueError, match="shape"):
+        VehicleState(np.zeros(4), np.zeros(4), np.zeros(4))
 
 
 def test_moving_force_model_ignores_the_rail():

@@ -40,7 +40,7 @@ from .wheels import WheelFlat
 from .variables import DEFAULT_CAR, DOF_NAMES, MODEL_CAR_FIELDS, vehicle_variables
 
 DEFAULT_STEP_S = 0.004
-STATE_FORMAT = "vbi-vehicle-fmu-state/1"
+STATE_FORMAT = "vbi-vehicle-fmu-state/2"
 TIME_TOLERANCE = 1e-9   # relative: doStep must start where the last one ended
 MAX_CACHED_STEPS = 8    # Newmark inverses kept for different communication step sizes
 _TYPES = {"Real": Real, "Integer": Integer, "Boolean": Boolean}
@@ -64,10 +64,17 @@ class VehicleSlave(Fmi2Slave):
                             "four wheelset ports; vertical quantities positive downward.")
         n, d = WHEELSETS_PER_CAR, len(DOF_NAMES[self.load_model])
         self.table = vehicle_variables(self.load_model)
+        # Replaced, never changed in place: an FMU state shares it, and a rollback that
+        # brings back the same dict knows that the parameters did not change.
         self._par = {v.name: v.start for v in self.table if v.causality == "parameter"}
-        self._w_in, self._v_in = np.zeros(n), np.zeros(n)
-        self._x, self._F = np.zeros(n), np.zeros(n)
-        self._z, self._a = np.zeros(n * d), np.zeros(n * d)
+        # All Real inputs and outputs in one buffer [w, v, x, F, z, a] (an FMU state copies
+        # it at once); the names below are views into it.
+        offsets = {"w": 0, "v": n, "x": 2 * n, "F": 3 * n, "z": 4 * n, "a": 4 * n + n * d}
+        self._io = np.zeros(4 * n + 2 * n * d)
+        self._w_in, self._v_in, self._x, self._F = (self._io[k * n:(k + 1) * n] for k in range(4))
+        self._z, self._a = self._io[4 * n:4 * n + n * d], self._io[4 * n + n * d:]
+        self._inputs = self._io[:2 * n]
+        self._z_by_wheelset, self._a_by_wheelset = self._z.reshape(n, d), self._a.reshape(n, d)
         self._mode = "instantiated"
         self._failed = False
         self._error = ""
@@ -78,10 +85,12 @@ class VehicleSlave(Fmi2Slave):
         self._config = None      # (CarParameters, beta, gamma) the models are built for
         self._system = None
         self._models: dict[float, VehicleModel] = {}
+        self._last_step, self._last_model = None, None  # the model of the last doStep's h
         self._x0 = np.zeros(n)
         self._speed = 0.0
         self._get = {kind: {} for kind in _TYPES}  # per FMI type: value reference -> getter
         self._set = {kind: {} for kind in _TYPES}
+        self._io_index = {}  # value reference of a Real input or output -> position in _io
         for var in self.table:
             getter, setter = self._accessors(var)
             scalar = _TYPES[var.kind](
@@ -92,6 +101,10 @@ class VehicleSlave(Fmi2Slave):
             self.register_variable(scalar)
             self._get[var.kind][scalar.value_reference] = getter
             self._set[var.kind][scalar.value_reference] = setter
+            if var.group in offsets:
+                self._io_index[scalar.value_reference] = offsets[var.group] + var.index
+        self._input_index = {vr: k for vr, k in self._io_index.items() if k < 2 * n}
+        self._io_vrs, self._input_vrs = frozenset(self._io_index), frozenset(self._input_index)
 
     # -- variable access ----------------------------------------------------
     def _accessors(self, var):
@@ -115,7 +128,7 @@ class VehicleSlave(Fmi2Slave):
                 self._fail(f"parameter {name} = {value!r} cannot be set after "
                            "initialisation (variability fixed)")
                 return
-            self._par[name] = value
+            self._par = {**self._par, name: value}
             self._dirty = True
         return setter
 
@@ -147,6 +160,9 @@ class VehicleSlave(Fmi2Slave):
         try:
             if self._mode == "init" and self._dirty:
                 self._refresh_initial_outputs()
+            if kind == "Real" and self._io_vrs.issuperset(vrs):  # inputs and outputs only
+                values, where = self._io.tolist(), self._io_index
+                return [values[where[vr]] for vr in vrs]
             get = self._get[kind]
             return [cast(get[vr]()) for vr in vrs]
         except Exception as exc:  # noqa: BLE001 - raising here is fmi2Fatal in pythonfmu
@@ -155,6 +171,12 @@ class VehicleSlave(Fmi2Slave):
 
     def _write(self, vrs, values, kind, cast):
         try:
+            if kind == "Real" and self._input_vrs.issuperset(vrs):  # inputs only
+                io, where = self._io, self._input_index
+                for vr, value in zip(vrs, values):
+                    io[where[vr]] = float(value)
+                self._dirty = True
+                return
             put = self._set[kind]
             for vr, value in zip(vrs, values):
                 put[vr](cast(value))
@@ -218,6 +240,7 @@ class VehicleSlave(Fmi2Slave):
         if self._config != (car, beta, gamma):
             self._system = wheelset_system(self.load_model, car)
             self._config, self._models = (car, beta, gamma), {}
+            self._last_step, self._last_model = None, None
         self._speed = float(p["speed_m_s"])
         self._x0 = p["front_x0_m"] - np.array(car.axle_offsets_m)
         self._flat = None
@@ -238,6 +261,8 @@ class VehicleSlave(Fmi2Slave):
 
     def _model(self, step_size) -> VehicleModel:
         """The model for ``step_size`` [s] (equal to 12 digits: same model)."""
+        if step_size == self._last_step and type(step_size) is float:
+            return self._last_model
         if not isinstance(step_size, float) or not math.isfinite(step_size) or step_size <= 0:
             raise FmuUsageError(f"communication step size h = {step_size!r} s must be "
                                 "positive and finite")
@@ -248,13 +273,13 @@ class VehicleSlave(Fmi2Slave):
                 self._models.clear()
             _, beta, gamma = self._config
             model = self._models[key] = VehicleModel(self._system, key, beta, gamma)
+        self._last_step, self._last_model = step_size, model
         return model
 
     def _initialise(self) -> None:
         """Static equilibrium on the rail at the initial w inputs; static contact forces."""
         self._configure()
-        _check_inputs(self.table, "w", self._w_in)
-        _check_inputs(self.table, "v", self._v_in)
+        self._check_inputs()
         model = self._model(DEFAULT_STEP_S)
         contact_w = self._w_in + self._wheel_offset(self._start_time)[0]
         state = model.static_state(contact_w)
@@ -282,32 +307,45 @@ class VehicleSlave(Fmi2Slave):
         if not abs(t - self._time) <= TIME_TOLERANCE * max(1.0, abs(t)):
             raise FmuUsageError(f"doStep current time t = {t!r} s does not continue the "
                                 f"FMU time {self._time!r} s")
-        _check_inputs(self.table, "w", self._w_in)
-        _check_inputs(self.table, "v", self._v_in)
         model = self._model(h)
-        d, dd = self._wheel_offset(t + h)
-        state, F = model.step(self._state, self._w_in + d, self._v_in + dd, t + h)
+        w, v = self._w_in, self._v_in  # the model keeps no reference to them
+        if self._flat is not None:
+            d, dd = self._wheel_offset(t + h)
+            w, v = w + d, v + dd
+        try:
+            state, F = model.step(self._state, w, v, t + h)  # refuses non-finite w, v
+        except VehicleInputError:
+            self._check_inputs()  # name the FMI input
+            raise
         self._publish(state, F, t + h)
         self._state, self._time = state, t + h
 
+    def _check_inputs(self) -> None:
+        """Refuse a non-finite input, naming the first one (w before v) and its value."""
+        if math.isfinite(float(np.dot(self._inputs, self._inputs))):
+            return
+        for group, values in (("w", self._w_in), ("v", self._v_in)):
+            bad = ~np.isfinite(values)
+            if bad.any():
+                i = int(np.argmax(bad))
+                name = next(v.name for v in self.table if v.group == group and v.index == i)
+                raise VehicleInputError(name, float(values[i]), "is not finite")
+
     def _publish(self, state: VehicleState, F, time_s: float) -> None:
+        """Outputs at ``time_s`` [s]: contact forces F [N], positions x [m], z [m], a [m/s²]."""
         self._F[:] = F
-        self._x[:] = self._x0 + self._speed * time_s
-        self._z[:] = state.z.ravel()
-        self._a[:] = state.zdd.ravel()
+        np.add(self._x0, self._speed * time_s, out=self._x)
+        self._z_by_wheelset[...] = state.z
+        self._a_by_wheelset[...] = state.zdd
 
     # -- FMU state ------------------------------------------------------------
     def _get_fmu_state(self):
         try:
-            s = self._state
-            return {
+            return {  # the vehicle state and the parameter dict are immutable: shared
                 "format": STATE_FORMAT, "load_model": self.load_model, "mode": self._mode,
-                "failed": self._failed, "error": self._error, "params": dict(self._par),
-                "start_time": self._start_time, "time": self._time,
-                "w_in": self._w_in.copy(), "v_in": self._v_in.copy(), "x": self._x.copy(),
-                "F": self._F.copy(), "z": self._z.copy(), "a": self._a.copy(),
-                "zzdzdd": None if s is None else s.as_vector(),
-                "shape": None if s is None else list(s.z.shape)}
+                "failed": self._failed, "error": self._error, "params": self._par,
+                "start_time": self._start_time, "time": self._time, "io": self._io.copy(),
+                "vehicle": self._state}
         except Exception as exc:  # noqa: BLE001
             self._fail(f"fmi2GetFMUstate failed: {exc!r}")
             return {"invalid": f"fmi2GetFMUstate failed: {exc!r}"}
@@ -319,13 +357,12 @@ class VehicleSlave(Fmi2Slave):
                 self._fail(f"fmi2SetFMUstate refused: {problem}")
                 return
             self._mode, self._failed, self._error = state["mode"], state["failed"], state["error"]
-            reconfigure = state["params"] != self._par or self._config is None
-            self._par = dict(state["params"])
+            params = state["params"]  # the same dict on a rollback: no comparison needed
+            reconfigure = self._config is None or (params is not self._par and params != self._par)
+            self._par = params
             self._start_time, self._time = state["start_time"], state["time"]
-            for name in ("w_in", "v_in", "x", "F", "z", "a"):
-                getattr(self, "_" + name)[...] = state[name]
-            self._state = None if state["zzdzdd"] is None else VehicleState.from_vector(
-                state["zzdzdd"], tuple(state["shape"]))
+            self._io[...] = state["io"]
+            self._state = state["vehicle"]
             self._dirty = self._mode == "init"
             if self._mode == "step" and not self._failed and reconfigure:
                 self._configure()  # a rollback keeps the parameters: nothing to rebuild
@@ -341,14 +378,6 @@ class VehicleSlave(Fmi2Slave):
         return _decode_state(data)
 
 
-def _check_inputs(table, group: str, values: np.ndarray) -> None:
-    bad = ~np.isfinite(values)
-    if bad.any():
-        i = int(np.argmax(bad))
-        name = next(v.name for v in table if v.group == group and v.index == i)
-        raise VehicleInputError(name, float(values[i]), "is not finite")
-
-
 def _state_problem(state, load_model: str) -> str:
     if not isinstance(state, dict):
         return f"not an FMU state of this FMU ({type(state).__name__})"
@@ -358,12 +387,16 @@ def _state_problem(state, load_model: str) -> str:
         return f"format {state.get('format')!r} is not {STATE_FORMAT!r}"
     if state.get("load_model") != load_model:
         return f"it is a state of load model {state.get('load_model')!r}, this FMU {load_model!r}"
+    if not (state.get("vehicle") is None or isinstance(state["vehicle"], VehicleState)):
+        return f"its vehicle state is a {type(state['vehicle']).__name__}"
     return ""
 
 
 def _encode_state(state) -> bytes:
     """JSON, with float arrays as base64 of little-endian float64 (bit-exact)."""
     def default(obj):
+        if isinstance(obj, VehicleState):
+            return {"__vehicle_state__": obj.as_vector(), "shape": list(obj.z.shape)}
         if isinstance(obj, np.ndarray):
             data = np.ascontiguousarray(obj, dtype="<f8")
             return {"__f8__": base64.b64encode(data.tobytes()).decode("ascii"),
@@ -382,6 +415,8 @@ def _decode_state(data: bytes):
         if "__f8__" in obj:
             raw = base64.b64decode(obj["__f8__"])
             return np.frombuffer(raw, dtype="<f8").reshape(obj["shape"]).astype(float)
+        if "__vehicle_state__" in obj:
+            return VehicleState.from_vector(obj["__vehicle_state__"], obj["shape"])
         return obj
     try:
         return json.loads(bytes(data).decode("utf-8"), object_hook=hook)

@@ -1,23 +1,28 @@
-"""Newmark time stepping of a batch of wheelset systems, vectorised over wheelsets.
+"""Newmark time stepping of a batch of wheelset systems as one affine map.
 
-For a fixed step h every wheelset's effective matrix
-A = K + a0·M + a1·C + (k_c + a1·c_c)·e_c·e_cᵀ is constant, so it is inverted
-once.  A step then costs a handful of batched products.
+For a fixed step h Newmark's method on a linear wheelset is affine.  With the
+stacked state s = [z, ż, z̈] at t (all wheelsets) and the rail elevation w [m]
+and its rate ẇ [m/s] at t + h (both downward), a step is one product::
 
-The contact force at t + h is affine in the rail input q = k_c·w + c_c·ẇ at
-t + h (rail elevation w [m] and its rate ẇ [m/s], both downward)::
+    [s(t + h); F(t + h)] = G·[s(t); w; ẇ; q; 1]
 
-    F = F_p − D·q
+where F [N] is the contact force at t + h and q = k_c·w + c_c·ẇ [N] the same
+rail input in one number (:meth:`VehicleModel.step` passes w and ẇ with q = 0,
+:meth:`VehicleModel.step_with_contact_input` q with w = ẇ = 0).
+G is built once per (system, h) from the wheelset matrices, in closed forms
+free of cancellation; a step then costs one small matrix–vector product.  G
+is block diagonal over wheelsets (stored dense: a car has a handful of
+wheelsets, a train a few dozen).
 
-where F_p depends on the state at t only and D is constant.  The monolithic
-solver uses this form (:meth:`VehicleModel.contact_law`) to couple all
-wheelsets to the span in one solve; the FMU calls :meth:`VehicleModel.step`.
-Both go through the same arithmetic.
+The contact-force row reads F = F_p − D·q, where F_p depends on the state at t
+only and D is constant.  The monolithic solver uses this form
+(:meth:`VehicleModel.contact_law`) to couple all wheelsets to the span in one
+solve; the FMU calls :meth:`VehicleModel.step`.  Both go through the same
+product with G.
 """
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
 import numpy as np
 
@@ -25,26 +30,71 @@ from .errors import VehicleDivergedError, VehicleInputError, VehicleParameterErr
 from .load_models import WheelsetSystem
 
 DIVERGENCE_LIMIT_M = 1.0e3
+_ONE = np.ones(1)  # the last entry of G's input vector
+_ONE.flags.writeable = False
 
 
-@dataclass(frozen=True)
 class VehicleState:
-    """Wheelset DOFs z [m], ż [m/s], z̈ [m/s²], each (n_wheelsets, n_dof), downward."""
+    """Wheelset DOFs z [m], ż [m/s], z̈ [m/s²], each (n_wheelsets, n_dof), downward.
 
-    z: np.ndarray
-    zd: np.ndarray
-    zdd: np.ndarray
+    Immutable: z, zd and zdd are read-only views of one array of shape
+    (3, n_wheelsets, n_dof), so :meth:`as_vector` and :meth:`from_vector` are
+    reshapes and a state can be kept (rollback) without copying.
+    """
+
+    __slots__ = ("_array",)
+
+    def __init__(self, z, zd, zdd):
+        array = np.array((z, zd, zdd), dtype=float)  # a copy; the shapes must agree
+        if array.ndim != 3:
+            raise ValueError(f"z, zd, zdd must be (n_wheelsets, n_dof) arrays of one shape, "
+                             f"not {array.shape[1:]}")
+        array.flags.writeable = False
+        object.__setattr__(self, "_array", array)
+
+    @classmethod
+    def _wrap(cls, array: np.ndarray) -> "VehicleState":
+        """The state viewing ``array`` (3, n_wheelsets, n_dof), which nobody else writes."""
+        state = object.__new__(cls)
+        array.flags.writeable = False
+        object.__setattr__(state, "_array", array)
+        return state
+
+    def __setattr__(self, name, value):
+        raise AttributeError(f"VehicleState is immutable (cannot set {name})")
+
+    def __reduce__(self):
+        return VehicleState, (self.z, self.zd, self.zdd)
+
+    def __repr__(self) -> str:
+        return f"VehicleState(z={self.z!r}, zd={self.zd!r}, zdd={self.zdd!r})"
+
+    @property
+    def z(self) -> np.ndarray:
+        """Displacements [m], (n_wheelsets, n_dof), read-only."""
+        return self._array[0]
+
+    @property
+    def zd(self) -> np.ndarray:
+        """Velocities [m/s], (n_wheelsets, n_dof), read-only."""
+        return self._array[1]
+
+    @property
+    def zdd(self) -> np.ndarray:
+        """Accelerations [m/s²], (n_wheelsets, n_dof), read-only."""
+        return self._array[2]
 
     def copy(self) -> "VehicleState":
-        return VehicleState(self.z.copy(), self.zd.copy(), self.zdd.copy())
+        return VehicleState._wrap(self._array.copy())
 
     def as_vector(self) -> np.ndarray:
-        return np.concatenate([self.z.ravel(), self.zd.ravel(), self.zdd.ravel()])
+        """[z, ż, z̈] flattened (each wheelset by wheelset), a read-only view."""
+        return self._array.reshape(-1)
 
     @classmethod
     def from_vector(cls, vector: np.ndarray, shape: tuple[int, int]) -> "VehicleState":
-        z, zd, zdd = (p.reshape(shape) for p in np.split(np.array(vector, dtype=float), 3))
-        return cls(z, zd, zdd)
+        """The state of :meth:`as_vector` ``vector`` (copied) for z of ``shape``."""
+        return cls._wrap(np.array(vector, dtype=float).reshape((3,) + tuple(shape)))
 
 
 def newmark_coefficients(beta: float, gamma: float, h: float) -> tuple[float, ...]:
@@ -65,25 +115,79 @@ class VehicleModel:
         self.h = float(time_step_s)
         self.gamma = float(gamma)
         self.coef = newmark_coefficients(beta, gamma, self.h)
-        a0, a1 = self.coef[:2]
         s = system
         n, d = s.n_wheelsets, s.n_dof
-        self.kappa = s.contact_stiffness_N_m + a1 * s.contact_damping_N_s_m
+        self.kappa = s.contact_stiffness_N_m + self.coef[1] * s.contact_damping_N_s_m
+        self._kc, self._cc = s.contact_stiffness_N_m, s.contact_damping_N_s_m
+        self._n_z = n * d              # rows of G: z (n·d), ż, z̈, then F (n)
+        self._n_state = 3 * n * d
+        self._shape = (3, n, d)
         if d == 0:
-            self._A_inv = np.zeros((n, 0, 0))
             self._D = np.zeros(n)
             return
         e = np.zeros(d)
         e[s.contact_dof] = 1.0
         self._e = e
-        A = s.stiffness_N_m + a0 * s.mass_kg + a1 * s.damping_N_s_m \
-            + self.kappa[:, None, None] * np.outer(e, e)[None]
-        self._A_inv = np.linalg.inv(A)
-        # D = 1 − κ·(A⁻¹)_cc : how much of the rail input the wheelset "gives back".
-        self._D = 1.0 - self.kappa * self._A_inv[:, s.contact_dof, s.contact_dof]
+        ee = np.outer(e, e)[None]
+        self._D, self._G = self._affine_map(ee)
+        self._zeros = np.zeros(n)
         # Static flexibility on rigid ground: (K + k_c e eᵀ)⁻¹.
         self._K_static_inv = np.linalg.inv(
-            s.stiffness_N_m + s.contact_stiffness_N_m[:, None, None] * np.outer(e, e)[None])
+            s.stiffness_N_m + s.contact_stiffness_N_m[:, None, None] * ee)
+
+    def _affine_map(self, ee: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(D, G) of the module docstring for the contact-DOF projector ``ee`` (1, d, d).
+
+        With C' = C + c_c·e·eᵀ, K' = K + k_c·e·eᵀ and A = K' + a0·M + a1·C', the
+        Newmark step reads, per wheelset (g: weights)::
+
+            z'  = A⁻¹[(a0 M + a1 C') z + (a2 M + a4 C') ż + (a3 M + a5 C') z̈ + g + e q]
+            ż'  = A⁻¹[−a1 K' z + (a0 M − a4 K') ż + ((1−γ) a2 M − a5 K') z̈ + a1 (g + e q)]
+            z̈'  = A⁻¹[−a0 K' z − (a0 C' + a2 K') ż − ((1−γ) a2 C' + a3 K') z̈ + a0 (g + e q)]
+            F   = k_c z'_c + c_c ż'_c − q
+
+        (z̈' = a0 (z' − z) − a2 ż − a3 z̈ and ż' = ż + h ((1−γ) z̈ + γ z̈') with the
+        identity terms folded into A⁻¹ so that no entry is a difference of
+        large numbers).  F's q coefficient is −D, D = 1 − κ·(A⁻¹)_cc.  A rail
+        elevation w and rate ẇ enter as q = k_c·w + c_c·ẇ: G's w and ẇ columns are
+        k_c and c_c times its q column.
+        """
+        s = self.system
+        n, d = s.n_wheelsets, s.n_dof
+        a0, a1, a2, a3, a4, a5 = self.coef
+        g1 = 1.0 - self.gamma
+        M = s.mass_kg
+        C = s.damping_N_s_m + self._cc[:, None, None] * ee
+        K = s.stiffness_N_m + self._kc[:, None, None] * ee
+        A_inv = np.linalg.inv(K + a0 * M + a1 * C)
+        # numerators (n, row z ż z̈, column z ż z̈, d, d); B (n, row, d, column, d) = A⁻¹·numerator
+        num = np.stack([
+            np.stack([a0 * M + a1 * C, a2 * M + a4 * C, a3 * M + a5 * C], axis=1),
+            np.stack([-a1 * K, a0 * M - a4 * K, g1 * a2 * M - a5 * K], axis=1),
+            np.stack([-a0 * K, -(a0 * C + a2 * K), -(g1 * a2 * C + a3 * K)], axis=1)], axis=1)
+        B = np.einsum("nij,nrcjk->nrick", A_inv, num)
+        scale = np.array([1.0, a1, a0])[None, :, None]
+        q_col = scale * A_inv[:, None, :, s.contact_dof]                   # (n, 3, d)
+        one_col = scale * np.einsum("nij,nj->ni", A_inv, s.weight_N)[:, None, :]
+        j = s.contact_dof
+        F_row = self._kc[:, None, None] * B[:, 0, j] + self._cc[:, None, None] * B[:, 1, j]
+        F_one = self._kc * one_col[:, 0, j] + self._cc * one_col[:, 1, j]
+        D = 1.0 - self.kappa * A_inv[:, j, j]
+        # Dense G over [s; w; ẇ; q; 1], s ordered (z ż z̈, wheelset, dof) as VehicleState.
+        i = np.arange(n)  # blocks of wheelset i: rows and columns of i only
+        S = np.zeros((3, n, d, 3, n, d))
+        S[:, i, :, :, i, :] = B
+        Q = np.zeros((3, n, d, n))
+        Q[:, i, :, i] = q_col
+        FS = np.zeros((n, 3, n, d))
+        FS[i, :, i, :] = F_row
+        N = 3 * n * d
+        Q = Q.reshape(N, n)
+        G = np.block([[S.reshape(N, N), Q * self._kc, Q * self._cc, Q,
+                       one_col.transpose(1, 0, 2).reshape(N, 1)],
+                      [FS.reshape(n, N), np.diag(-D * self._kc), np.diag(-D * self._cc),
+                       np.diag(-D), F_one[:, None]]])
+        return D, G
 
     @property
     def n_wheelsets(self) -> int:
@@ -95,7 +199,7 @@ class VehicleModel:
         n, d = s.n_wheelsets, s.n_dof
         if d == 0:
             empty = np.zeros((n, 0))
-            return VehicleState(empty, empty.copy(), empty.copy())
+            return VehicleState(empty, empty, empty)
         w = np.broadcast_to(np.asarray(rail_w_m, dtype=float), (n,))
         load = s.weight_N + (s.contact_stiffness_N_m * w)[:, None] * self._e[None, :]
         z = np.einsum("nij,nj->ni", self._K_static_inv, load)
@@ -106,63 +210,58 @@ class VehicleModel:
         s = self.system
         if s.n_dof == 0:
             return s.static_force_N.copy(), self._D
-        z_p = self._predict(state, np.zeros(s.n_wheelsets))
-        j = s.contact_dof
-        zd_hist = self._velocity_history(state)[:, j]
-        F_p = self.kappa * z_p[:, j] - s.contact_damping_N_s_m * zd_hist
-        return F_p, self._D
+        zeros = self._zeros
+        return self._product(state, zeros, zeros, zeros)[self._n_state:], self._D
 
     def step(self, state: VehicleState, rail_w_m: np.ndarray, rail_v_m_s: np.ndarray,
              time_s: float = math.nan) -> tuple[VehicleState, np.ndarray]:
-        """Advance one step with the rail elevation and rate at t + h.
+        """Advance one step with the rail elevation [m] and rate [m/s] at t + h.
 
+        ``rail_w_m`` and ``rail_v_m_s`` hold one value per wheelset (downward).
         Returns the new state and the contact forces at t + h [N, pressing down].
-        ``time_s`` only labels errors.
+        ``time_s`` [s] only labels errors.
         """
         s = self.system
         w = np.asarray(rail_w_m, dtype=float)
         wd = np.asarray(rail_v_m_s, dtype=float)
-        _check_finite("rail displacement w [m]", w)
-        _check_finite("rail velocity v [m/s]", wd)
         if s.n_dof == 0:
+            _check_finite("rail displacement w [m]", w)
+            _check_finite("rail velocity v [m/s]", wd)
             return state, s.static_force_N.copy()
-        q = s.contact_stiffness_N_m * w + s.contact_damping_N_s_m * wd
-        z_new = self._predict(state, q)
-        peak = float(np.max(np.abs(z_new), initial=0.0))
-        if not math.isfinite(peak) or peak > DIVERGENCE_LIMIT_M:
-            raise VehicleDivergedError(time_s, "max |z| [m]", peak)
-        new = self.complete_step(state, z_new)
-        j = s.contact_dof
-        F = s.contact_stiffness_N_m * (new.z[:, j] - w) + s.contact_damping_N_s_m * (new.zd[:, j] - wd)
-        return new, F
+        y = self._product(state, w, wd, self._zeros)
+        z = y[:self._n_z]
+        if not np.dot(z, z) <= DIVERGENCE_LIMIT_M ** 2:  # also when not finite
+            peak = float(np.max(np.abs(z)))
+            if not math.isfinite(peak) or peak > DIVERGENCE_LIMIT_M:
+                raise VehicleDivergedError(time_s, "max |z| [m]", peak)
+        return VehicleState._wrap(y[:self._n_state].reshape(self._shape)), y[self._n_state:]
 
     def step_with_contact_input(self, state: VehicleState, q: np.ndarray) -> VehicleState:
-        """Advance one step given q = k_c·w + c_c·ẇ at t + h (monolithic solver)."""
+        """Advance one step given q = k_c·w + c_c·ẇ at t + h [N] (monolithic solver)."""
         if self.system.n_dof == 0:
             return state
-        return self.complete_step(state, self._predict(state, q))
+        zeros = self._zeros
+        y = self._product(state, zeros, zeros, np.asarray(q, dtype=float))
+        return VehicleState._wrap(y[:self._n_state].reshape(self._shape))
 
     def complete_step(self, state: VehicleState, z_new: np.ndarray) -> VehicleState:
+        """The state at t + h whose displacements are ``z_new`` [m] (Newmark's updates)."""
         a0, _, a2, a3, _, _ = self.coef
         zdd = a0 * (z_new - state.z) - a2 * state.zd - a3 * state.zdd
         zd = state.zd + self.h * ((1.0 - self.gamma) * state.zdd + self.gamma * zdd)
         return VehicleState(z_new, zd, zdd)
 
     # -- internals --------------------------------------------------------
-    def _velocity_history(self, state: VehicleState) -> np.ndarray:
-        """a1·z + a4·ż + a5·z̈ at t, so that ż(t + h) = a1·z(t + h) − this."""
-        _, a1, _, _, a4, a5 = self.coef
-        return a1 * state.z + a4 * state.zd + a5 * state.zdd
+    def _product(self, state: VehicleState, w, wd, q) -> np.ndarray:
+        """G·[s; w; ẇ; q; 1]: the state at t + h (first 3·n·d entries), then the forces F [N].
 
-    def _predict(self, state: VehicleState, q: np.ndarray) -> np.ndarray:
-        a0, _, a2, a3, _, _ = self.coef
-        s = self.system
-        hist_v = self._velocity_history(state)
-        rhs = (np.einsum("nij,nj->ni", s.mass_kg, a0 * state.z + a2 * state.zd + a3 * state.zdd)
-               + np.einsum("nij,nj->ni", s.damping_N_s_m, hist_v) + s.weight_N)
-        j = s.contact_dof
-        rhs[:, j] += s.contact_damping_N_s_m * hist_v[:, j] + q
-        return np.einsum("nij,nj->ni", self._A_inv, rhs)
+        Refuses non-finite w [m] and ẇ [m/s], naming the first one.
+        """
+        u = np.concatenate((state.as_vector(), w, wd, q, _ONE))
+        if not math.isfinite(np.dot(u, u)):  # one test; the culprit is named only on failure
+            _check_finite("rail displacement w [m]", w)
+            _check_finite("rail velocity v [m/s]", wd)
+        return self._G @ u
 
 
 def _check_finite(name: str, values: np.ndarray) -> None:
