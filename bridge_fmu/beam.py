@@ -9,6 +9,7 @@ they stay and carry the bearing springs.  Everything returned here is in the
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 import scipy.sparse as sp
@@ -80,16 +81,35 @@ class BeamMesh:
         x = np.atleast_1d(np.asarray(x_m, dtype=float))
         l = self.element_length_m
         on_span = (x >= 0.0) & (x <= self.span_m)
-        e = np.clip(np.floor(x / l).astype(np.intp), 0, self.n_elements - 1)
-        xi = np.clip(x / l - e, 0.0, 1.0)
-        xi2, xi3 = xi * xi, xi * xi * xi
-        n = np.stack([1 - 3 * xi2 + 2 * xi3, l * (xi - 2 * xi2 + xi3),
-                      3 * xi2 - 2 * xi3, l * (xi3 - xi2)], axis=1)
-        dn = np.stack([(6 * xi2 - 6 * xi) / l, 1 - 4 * xi + 3 * xi2,
-                       (6 * xi - 6 * xi2) / l, 3 * xi2 - 2 * xi], axis=1)
-        dofs = self.free_index[2 * e[:, None] + np.arange(4)[None, :]]
+        s = x / l
+        e = np.clip(np.floor(s).astype(np.intp), 0, self.n_elements - 1)
+        xi = np.clip(s - e, 0.0, 1.0)
+        powers = xi[:, None] ** _POWERS          # (k, 4): 1, ξ, ξ², ξ³
+        n_c, dn_c = _hermite_coefficients(l)
+        dofs = self.free_index[2 * e[:, None] + _LOCAL]
         keep = (dofs >= 0) & on_span[:, None]
-        return np.where(dofs >= 0, dofs, 0), n * keep, dn * keep, on_span
+        return np.where(dofs >= 0, dofs, 0), (powers @ n_c) * keep, (powers @ dn_c) * keep, on_span
+
+
+_POWERS = np.arange(4.0)
+_LOCAL = np.arange(4)
+
+
+@lru_cache(maxsize=16)
+def _hermite_coefficients(l: float) -> tuple[np.ndarray, np.ndarray]:
+    """Cubic Hermite shape functions N(ξ) and dN/dx [1/m] of an element of length ``l`` [m]
+    as (4, 4) coefficient matrices: column j holds the coefficients of ξ⁰..ξ³."""
+    n = np.array([[1.0, 0.0, 0.0, 0.0],
+                  [0.0, l, 0.0, 0.0],
+                  [-3.0, -2.0 * l, 3.0, -l],
+                  [2.0, l, -2.0, l]])
+    dn = np.array([[0.0, 1.0, 0.0, 0.0],
+                   [-6.0 / l, -4.0, 6.0 / l, -2.0],
+                   [6.0 / l, 3.0, -6.0 / l, 3.0],
+                   [0.0, 0.0, 0.0, 0.0]])
+    n.setflags(write=False)
+    dn.setflags(write=False)
+    return n, dn
 
 
 def assemble(params: BridgeParameters, mesh: BeamMesh):

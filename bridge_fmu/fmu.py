@@ -78,7 +78,9 @@ class BridgeSlave(Fmi2Slave):
         self._x_last: np.ndarray | None = None
         self._config = None      # (BridgeParameters, NewmarkScheme, profile key, RailProfile)
         self._models: dict[float, BridgeModel] = {}
-        self._active = np.ones(n)
+        self._last_model = None  # (step size, model) of the latest doStep
+        self._active = np.ones(n)  # 1 for the ports in use (n_contacts), 0 above
+        self._par_token = object()  # replaced whenever a parameter is set
         self._sensor_dofs = self._sensor_n = None
         self._get = {kind: {} for kind in _TYPES}  # per FMI type: value reference -> getter
         self._set = {kind: {} for kind in _TYPES}
@@ -119,6 +121,7 @@ class BridgeSlave(Fmi2Slave):
                            "initialisation (variability fixed)")
                 return
             self._par[name] = value
+            self._par_token = object()
             self._dirty = True
         return setter
 
@@ -234,12 +237,16 @@ class BridgeSlave(Fmi2Slave):
                 or self._config[2] != profile_key:
             self._config, self._models = (params, scheme, profile_key,
                                           rail_profile(p, params.span_m)), {}
+            self._last_model = None
             mesh = self._model(DEFAULT_STEP_S).mesh
             dofs, n, _, _ = mesh.interpolation([0.5 * params.span_m, params.sensor_position_m])
             self._sensor_dofs, self._sensor_n = dofs, n
 
     def _model(self, step_size) -> BridgeModel:
         """The model factorised for ``step_size`` [s] (equal to 12 digits: same model)."""
+        last = self._last_model
+        if last is not None and last[0] == step_size:
+            return last[1]
         if not isinstance(step_size, float) or not math.isfinite(step_size) or step_size <= 0:
             raise FmuUsageError(f"communication step size h = {step_size!r} s must be "
                                 "positive and finite")
@@ -250,6 +257,7 @@ class BridgeSlave(Fmi2Slave):
                 self._models.clear()
             params, scheme, _, profile = self._config
             model = self._models[key] = BridgeModel(params, key, scheme, profile)
+        self._last_model = (step_size, model)
         return model
 
     def _initialise(self) -> None:
@@ -279,19 +287,21 @@ class BridgeSlave(Fmi2Slave):
         if not abs(t - self._time) <= TIME_TOLERANCE * max(1.0, abs(t)):
             raise FmuUsageError(f"doStep current time t = {t!r} s does not continue the "
                                 f"FMU time {self._time!r} s")
-        _check_inputs(self.table, "x", self._x)
-        _check_inputs(self.table, "F", self._F)
-        model = self._model(h)
         x = self._x.copy()
+        if not math.isfinite(float(np.vdot(x, x)) + float(np.vdot(self._F, self._F))):
+            _check_inputs(self.table, "x", x)
+            _check_inputs(self.table, "F", self._F)
+        model = self._model(h)
         state = model.step(self._state, x, self._F * self._active, t + h)
         self._publish(model, state, x, (x - self._x_last) / h)
         self._state, self._x_last, self._time = state, x, t + h
 
     def _publish(self, model: BridgeModel, state: BridgeState, x, speed) -> None:
+        """Rail under every port (unused ones too) and the sensors."""
         rail = model.rail_response(state, x, speed)
         self._w[:] = rail.w_m
         self._v[:] = rail.v_m_s
-        fields = np.stack([state.u, state.v, state.a])[:, self._sensor_dofs]
+        fields = state.uva[:, self._sensor_dofs]          # (3, 2 sensors, 4)
         self._sensors[:] = (fields * self._sensor_n).sum(axis=-1)
 
     # -- FMU state ------------------------------------------------------------
@@ -300,11 +310,11 @@ class BridgeSlave(Fmi2Slave):
             return {
                 "format": STATE_FORMAT, "n_ports": int(self.n_ports), "mode": self._mode,
                 "failed": self._failed, "error": self._error, "params": dict(self._par),
+                "params_token": self._par_token,
                 "start_time": self._start_time, "time": self._time,
                 "x": self._x.copy(), "F": self._F.copy(), "w": self._w.copy(),
                 "v": self._v.copy(), "sensors": self._sensors.copy(),
-                "x_last": None if self._x_last is None else self._x_last.copy(),
-                "uva": None if self._state is None else self._state.as_vector()}
+                "x_last": self._x_last, "uva": self._state}
         except Exception as exc:  # noqa: BLE001
             self._fail(f"fmi2GetFMUstate failed: {exc!r}")
             return {"invalid": f"fmi2GetFMUstate failed: {exc!r}"}
@@ -316,13 +326,19 @@ class BridgeSlave(Fmi2Slave):
                 self._fail(f"fmi2SetFMUstate refused: {problem}")
                 return
             self._mode, self._failed, self._error = state["mode"], state["failed"], state["error"]
-            reconfigure = state["params"] != self._par or self._config is None
-            self._par = dict(state["params"])
+            same = state.get("params_token") is self._par_token or state["params"] == self._par
+            reconfigure = not same or self._config is None
+            if not same:
+                self._par = dict(state["params"])
+                self._par_token = object()
             self._start_time, self._time = state["start_time"], state["time"]
             for name in ("x", "F", "w", "v", "sensors"):
                 getattr(self, "_" + name)[...] = state[name]
-            self._x_last = None if state["x_last"] is None else np.array(state["x_last"])
-            self._state = None if state["uva"] is None else BridgeState.from_vector(state["uva"])
+            self._x_last = state["x_last"]          # never modified in place
+            uva = state["uva"]
+            if isinstance(uva, np.ndarray):      # a deserialised state
+                uva = BridgeState.from_rows(np.array(uva, dtype=float).reshape(3, -1))
+            self._state = uva
             self._dirty = self._mode == "init"
             if self._mode == "step" and not self._failed and reconfigure:
                 self._configure()  # a rollback keeps the parameters: nothing to rebuild
@@ -331,6 +347,9 @@ class BridgeSlave(Fmi2Slave):
 
     @staticmethod
     def _fmu_state_to_bytes(state) -> bytes:
+        if isinstance(state, dict):   # the token only identifies parameters in this process
+            state = {k: (v.uva if isinstance(v, BridgeState) else v)
+                     for k, v in state.items() if k != "params_token"}
         return _encode_state(state)
 
     @staticmethod

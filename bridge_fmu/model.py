@@ -22,15 +22,19 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy.linalg import eigh
+from scipy.linalg.blas import dsbmv
 from scipy.linalg.lapack import dpbtrf, dpbtrs
 
-from .beam import BeamMesh, assemble, to_upper_banded
+from .beam import HALF_BANDWIDTH, BeamMesh, assemble, to_upper_banded
 from .errors import BridgeDivergedError, BridgeInputError, BridgeParameterError
 from .parameters import BridgeParameters
 from .track import FlatProfile, RailProfile
 
 # A deflection this large means the step has blown up, not that the span sags.
 DIVERGENCE_LIMIT_M = 1.0e3
+# Contact positions that differ by less than this [m] share interpolation data: an
+# iterative coupling repeats a step with positions equal up to round-off.
+POSITION_REUSE_M = 1.0e-12
 
 
 @dataclass(frozen=True)
@@ -58,35 +62,60 @@ class NewmarkScheme:
                 0.5 / b - 1.0, g / b - 1.0, h * (0.5 * g / b - 1.0))
 
 
-@dataclass(frozen=True)
 class BridgeState:
     """Displacement [m], velocity [m/s] and acceleration [m/s²] of the free DOFs.
 
-    Rotational DOFs carry [rad], [rad/s], [rad/s²].  The arrays are never
-    modified in place: a step returns a new state.
+    Rotational DOFs carry [rad], [rad/s], [rad/s²].  The three fields are the
+    rows of one array ``uva`` (3, n_dofs), so that a Newmark step is a few
+    small matrix products on it.  States are never modified in place: a step
+    returns a new state (a saved state can be restored by reference).
     """
 
-    u: np.ndarray
-    v: np.ndarray
-    a: np.ndarray
+    __slots__ = ("uva",)
+
+    def __init__(self, u: np.ndarray, v: np.ndarray, a: np.ndarray):
+        self.uva = np.stack([np.asarray(u, dtype=float), np.asarray(v, dtype=float),
+                             np.asarray(a, dtype=float)])
+
+    @classmethod
+    def from_rows(cls, uva: np.ndarray) -> "BridgeState":
+        """A state around an existing (3, n_dofs) array (taken, not copied)."""
+        state = object.__new__(cls)
+        state.uva = uva
+        return state
+
+    @property
+    def u(self) -> np.ndarray:
+        return self.uva[0]
+
+    @property
+    def v(self) -> np.ndarray:
+        return self.uva[1]
+
+    @property
+    def a(self) -> np.ndarray:
+        return self.uva[2]
 
     def copy(self) -> "BridgeState":
-        return BridgeState(self.u.copy(), self.v.copy(), self.a.copy())
+        return BridgeState.from_rows(self.uva.copy())
 
     def as_vector(self) -> np.ndarray:
-        return np.concatenate([self.u, self.v, self.a])
+        """u, v and a one after the other (a new array)."""
+        return self.uva.ravel().copy()
 
     @classmethod
     def from_vector(cls, vector: np.ndarray) -> "BridgeState":
-        u, v, a = np.split(np.array(vector, dtype=float), 3)
-        return cls(u, v, a)
+        values = np.array(vector, dtype=float)
+        if values.ndim != 1 or values.size % 3:
+            raise ValueError(f"a bridge state vector needs 3·n_dofs entries, got shape {values.shape}")
+        return cls.from_rows(values.reshape(3, -1))
 
 
 @dataclass(frozen=True)
 class ContactPoints:
     """Contact positions x [m] with their reduced DOFs (k, 4), Hermite weights n
-    (k, 4) and x-derivatives dn [1/m] (zero off the span), rail profile r_m [m]
-    and its slope [-]."""
+    (k, 4) and x-derivatives dn [1/m] (zero off the span), rail profile r_m [m],
+    its slope [-] and the mask of the points on the span."""
 
     x: np.ndarray
     dofs: np.ndarray
@@ -94,6 +123,7 @@ class ContactPoints:
     dn: np.ndarray
     r_m: np.ndarray
     slope: np.ndarray
+    on_span: np.ndarray
 
 
 @dataclass(frozen=True)
@@ -144,11 +174,25 @@ class BridgeModel:
         dofs, n, _, _ = self.mesh.interpolation([params.sensor_position_m])
         self._sensor = (dofs[0], n[0])
         self._points: ContactPoints | None = None
+        self._n_dofs = self.mesh.n_dofs
+        # Newmark in matrix form on the rows (u, v, a) of a state: the history part
+        # of the right-hand side is M·(c_M·uva) + K·(c_K·uva), and the new state is
+        # P_old·uva + p_new·u_new.
+        a2, a3, a4, a5 = self.coef[2:]
+        h, g, b = self.h, scheme.gamma, self.b
+        self._hist_coef = np.array([[a0, a2, a3], [b * a1, b * a4, b * a5]])
+        self._vel_coef = np.array([a1, a4, a5])
+        self._M_band = to_upper_banded(self.M)
+        self._K_band = to_upper_banded(self.K)
+        self._p_new = np.array([1.0, h * g * a0, a0])
+        self._P_old = np.array([[0.0, 0.0, 0.0],
+                                [-h * g * a0, 1.0 - h * g * a2, h * (1.0 - g) - h * g * a3],
+                                [-a0, -a2, -a3]])
 
     # -- linear algebra -------------------------------------------------
     @property
     def n_dofs(self) -> int:
-        return self.mesh.n_dofs
+        return self._n_dofs
 
     def solve(self, rhs: np.ndarray) -> np.ndarray:
         """Solve (K + a0·M + a1·C) x = rhs for a vector or a matrix of columns."""
@@ -159,19 +203,23 @@ class BridgeModel:
 
     def initial_state(self) -> BridgeState:
         """The unloaded span at rest (its static equilibrium under dead load)."""
-        z = np.zeros(self.n_dofs)
-        return BridgeState(z, z.copy(), z.copy())
+        return BridgeState.from_rows(np.zeros((3, self.n_dofs)))
 
     def history_rhs(self, state: BridgeState) -> np.ndarray:
-        """The part of the Newmark right-hand side known from the state at t."""
-        a0, _, a2, a3, _, _ = self.coef
-        return (self.M @ (a0 * state.u + a2 * state.v + a3 * state.a)
-                + self.K @ (self.b * self.velocity_history(state)))
+        """The part of the Newmark right-hand side known from the state at t:
+        M·(a0·u + a2·u̇ + a3·ü) + b·K·(a1·u + a4·u̇ + a5·ü)."""
+        comb = self._hist_coef @ state.uva if state.uva.ndim == 2 else \
+            np.tensordot(self._hist_coef, state.uva, axes=1)
+        if comb.ndim == 2:   # one state: symmetric banded products (BLAS dsbmv)
+            rhs = dsbmv(HALF_BANDWIDTH, 1.0, self._M_band, comb[0])
+            return dsbmv(HALF_BANDWIDTH, 1.0, self._K_band, comb[1], beta=1.0, y=rhs,
+                         overwrite_y=1)
+        return self.M @ comb[0] + self.K @ comb[1]
 
     def velocity_history(self, state: BridgeState) -> np.ndarray:
         """a1·u + a4·u̇ + a5·ü at t, so that u̇(t + h) = a1·u(t + h) − this."""
-        _, a1, _, _, a4, a5 = self.coef
-        return a1 * state.u + a4 * state.v + a5 * state.a
+        return self._vel_coef @ state.uva if state.uva.ndim == 2 else \
+            np.tensordot(self._vel_coef, state.uva, axes=1)
 
     def complete_step(self, state: BridgeState, u_new: np.ndarray,
                       time_s: float = math.nan) -> BridgeState:
@@ -180,29 +228,39 @@ class BridgeModel:
         Raises BridgeDivergedError if ``u_new`` is not finite or beyond any
         physical deflection (``time_s`` labels the error).
         """
-        peak = float(np.max(np.abs(u_new), initial=0.0))
-        if not math.isfinite(peak) or peak > DIVERGENCE_LIMIT_M:
-            raise BridgeDivergedError(time_s, "max |u| [m]", peak)
-        a0, _, a2, a3, _, _ = self.coef
-        h, g = self.h, self.scheme.gamma
-        a_new = a0 * (u_new - state.u) - a2 * state.v - a3 * state.a
-        v_new = state.v + h * ((1.0 - g) * state.a + g * a_new)
-        return BridgeState(u_new, v_new, a_new)
+        u_new = np.asarray(u_new, dtype=float)
+        sum_sq = float(np.vdot(u_new, u_new))
+        if not sum_sq <= DIVERGENCE_LIMIT_M ** 2:   # also catches NaN
+            peak = float(np.max(np.abs(u_new), initial=0.0))
+            if not math.isfinite(peak) or peak > DIVERGENCE_LIMIT_M:
+                raise BridgeDivergedError(time_s, "max |u| [m]", peak)
+        if state.uva.ndim == 2:
+            uva = self._P_old @ state.uva
+            uva += self._p_new[:, None] * u_new
+        else:
+            uva = np.tensordot(self._P_old, state.uva, axes=1) \
+                + self._p_new[:, None, None] * u_new[None]
+        return BridgeState.from_rows(uva)
 
     # -- loads and responses --------------------------------------------
     def contact_points(self, x_m: np.ndarray) -> ContactPoints:
         """Interpolation data and rail profile at positions ``x_m`` [m].
 
         The last result is cached: an iterative coupling repeats a step with
-        the same (prescribed) positions and only new forces.
+        the same (prescribed) positions, equal up to round-off
+        (``POSITION_REUSE_M``), and only new forces.
         """
         x = np.atleast_1d(np.asarray(x_m, dtype=float))
         cached = self._points
-        if cached is not None and cached.x.shape == x.shape and np.array_equal(cached.x, x):
-            return cached
-        dofs, n, dn, _ = self.mesh.interpolation(x)
+        if cached is not None and cached.x.shape == x.shape:
+            d = x - cached.x
+            # ... unless a point crosses a span end: the weights jump there
+            if float(np.vdot(d, d)) <= POSITION_REUSE_M ** 2 and np.array_equal(
+                    (x >= 0.0) & (x <= self.mesh.span_m), cached.on_span):
+                return cached
+        dofs, n, dn, on_span = self.mesh.interpolation(x)
         points = ContactPoints(x.copy(), dofs, n, dn, np.asarray(self.profile.elevation_m(x), float),
-                               np.asarray(self.profile.slope(x), float))
+                               np.asarray(self.profile.slope(x), float), on_span)
         self._points = points
         return points
 
@@ -225,8 +283,9 @@ class BridgeModel:
         """
         x = np.asarray(x_m, dtype=float)
         F = np.asarray(force_N, dtype=float)
-        _check_finite("contact position x [m]", x)
-        _check_finite("contact force F [N]", F)
+        if not math.isfinite(float(np.vdot(x, x)) + float(np.vdot(F, F))):
+            _check_finite("contact position x [m]", x)
+            _check_finite("contact force F [N]", F)
         u_new = self.solve(self.history_rhs(state) + self.load_vector(x, F))
         return self.complete_step(state, u_new, time_s)
 
