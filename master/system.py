@@ -18,6 +18,7 @@ the extracted FMUs.
 from __future__ import annotations
 
 import logging
+import math
 import re
 import shutil
 import tempfile
@@ -289,7 +290,7 @@ class System:
         if idx.size == 0:
             return
         vals = values[idx]
-        if not np.isfinite(vals).all():
+        if not math.isfinite(float(np.vdot(vals, vals))) and not np.isfinite(vals).all():
             bad = int(np.flatnonzero(~np.isfinite(vals))[0])
             link = self.links[idx[bad]]
             raise InterfaceValueError(self.names[k], link.target_variable, self.time_s,

@@ -23,7 +23,7 @@ import logging
 from collections import deque
 
 import numpy as np
-from scipy.linalg import solve_triangular
+from scipy.linalg.lapack import dgeqrf, dormqr, dtrtrs
 
 from .base import ImplicitCoupling
 
@@ -32,8 +32,41 @@ log = logging.getLogger(__name__)
 FILTERS = ("QR2", "QR1", "none")
 
 
+class HouseholderQR:
+    """Compact Householder QR of an (m, k) matrix, m ≥ k (LAPACK ``dgeqrf``).
+
+    Q is kept as reflectors: the least-squares solve applies Qᵀ with ``dormqr``
+    and back-substitutes with R, without forming Q (the per-iteration cost of
+    the quasi-Newton update is a few LAPACK calls).
+    """
+
+    def __init__(self, A: np.ndarray):
+        qr, tau, _, info = dgeqrf(A)
+        if info != 0:
+            raise np.linalg.LinAlgError(f"dgeqrf failed with info = {info}")
+        self._qr, self._tau = qr, tau
+        self.k = A.shape[1]
+
+    @property
+    def R(self) -> np.ndarray:
+        return np.triu(self._qr[:self.k, :self.k])
+
+    def r_diagonal(self) -> np.ndarray:
+        return np.diagonal(self._qr)[:self.k]
+
+    def lstsq(self, b: np.ndarray) -> np.ndarray:
+        """argmin ‖A α − b‖₂ for full-rank A."""
+        qtb, _, info = dormqr("L", "T", self._qr, self._tau, b[:, None], max(1, 64 * self.k))
+        if info != 0:
+            raise np.linalg.LinAlgError(f"dormqr failed with info = {info}")
+        alpha, info = dtrtrs(self._qr[:self.k, :self.k], qtb[:self.k, 0])
+        if info != 0:
+            raise np.linalg.LinAlgError(f"R is singular (dtrtrs info = {info})")
+        return alpha
+
+
 def qr2_filter(V: np.ndarray, limit: float):
-    """QR2 filter: (kept column indices, Q, R of the kept columns), columns in priority order.
+    """QR2 filter: (kept column indices, QR of the kept columns), columns in priority order.
 
     A column is dropped when its part orthogonal to the kept columns before
     it is smaller than ``limit`` times its norm; with Householder QR that
@@ -42,30 +75,28 @@ def qr2_filter(V: np.ndarray, limit: float):
     norms = np.sqrt(np.einsum("ij,ij->j", V, V))
     keep = [j for j in range(V.shape[1]) if norms[j] > 0 and np.isfinite(norms[j])]
     while keep:
-        Q, R = np.linalg.qr(V[:, keep])
-        bad = np.flatnonzero(np.abs(np.diag(R)) < limit * norms[keep])
+        qr = HouseholderQR(V[:, keep])
+        bad = np.flatnonzero(np.abs(qr.r_diagonal()) < limit * norms[keep])
         if bad.size == 0:
-            return keep, Q, R
+            return keep, qr
         del keep[int(bad[0])]
-    return keep, None, None
+    return keep, None
 
 
 def qr1_filter(V: np.ndarray, limit: float):
     """QR1 filter: drop columns with |R_ii| < limit·‖R‖_F, one at a time; as :func:`qr2_filter`."""
     keep = [j for j in range(V.shape[1]) if np.linalg.norm(V[:, j]) > 0]
     while keep:
-        Q, R = np.linalg.qr(V[:, keep])
-        bad = np.flatnonzero(np.abs(np.diag(R)) < limit * np.linalg.norm(R))
+        qr = HouseholderQR(V[:, keep])
+        bad = np.flatnonzero(np.abs(qr.r_diagonal()) < limit * np.linalg.norm(qr.R))
         if bad.size == 0:
-            return keep, Q, R
+            return keep, qr
         del keep[int(bad[0])]
-    return keep, None, None
+    return keep, None
 
 
 def no_filter(V: np.ndarray, limit: float):
-    keep = list(range(V.shape[1]))
-    Q, R = np.linalg.qr(V)
-    return keep, Q, R
+    return list(range(V.shape[1])), HouseholderQR(V)
 
 
 _FILTER_FUNCTIONS = {"QR2": qr2_filter, "QR1": qr1_filter, "none": no_filter}
@@ -167,12 +198,12 @@ class IqnIlsCoupling(ImplicitCoupling):
             return x + self.initial_relaxation * r
         w = self.scaling.weights
         V = np.array(self._V).T * w[:, None]
-        keep, Q, R = _FILTER_FUNCTIONS[self.filter](V, self.filter_limit)
+        keep, qr = _FILTER_FUNCTIONS[self.filter](V, self.filter_limit)
         if len(keep) < V.shape[1]:
             self._remove_columns(sorted(set(range(V.shape[1])) - set(keep)))
         if not keep:
             return x + self.initial_relaxation * r
-        alpha = solve_triangular(R, -(Q.T @ (w * r)))
+        alpha = qr.lstsq(-(w * r))
         W = np.array(self._W).T
         update = xt + W @ alpha
         if self.reused_time_windows == 0 and iteration == 1:
