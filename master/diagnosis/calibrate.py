@@ -35,7 +35,9 @@ the linear model allows:
 * ``support_flexibility``, ``damping``, ``bridge_stiffness``, ``payload``,
   ``speed_error`` — one bounded parameter (log scale where the range spans
   decades): a secant Gauss–Newton iteration on the residual vector from the
-  model's own value, then probes at up to three more points of the range
+  model's own value, a second start at the optimum of the displacement
+  residual alone (smooth in the parameter: it avoids the local minima that
+  the acceleration's phase creates), then probes at up to three more points of the range
   (multi-start: those not near the start or the optimum) and a restart from
   any that does better.
 * ``vehicle_dynamics`` — each richer load model once.
@@ -110,6 +112,10 @@ class Objective:
     def cols(self, columns) -> np.ndarray:
         return np.concatenate([(self.sw[:, None, None] * c[:, m, :]).reshape(-1, c.shape[2])
                                for c, m in zip(columns, self.masks)], axis=0)
+
+    def channel_rows(self, channel: int) -> np.ndarray:
+        """Boolean mask of the entries of :meth:`vec` that belong to ``channel``."""
+        return np.concatenate([np.repeat(np.arange(2) == channel, int(m.sum())) for m in self.masks])
 
     def measured(self) -> np.ndarray:
         return self.vec([p.measured for p in self.passages])
@@ -426,32 +432,47 @@ def fit_scalar(ctx, effect_id: str, max_iter: int = 8, probes=(0.2, 0.5, 0.8)) -
             cache[key] = (float(e @ e), e)
         return key, cache[key]
 
-    def descend(s_start):
-        s_a, (J_a, e_a) = ev(s_start)
+    rows_disp = obj.channel_rows(0)
+
+    def descend(s_start, rows=None):
+        """Secant Gauss–Newton from ``s_start`` on the residual (or its ``rows``)."""
+        sel = (lambda e: e) if rows is None else (lambda e: e[rows])
+        J_of = lambda e: float(sel(e) @ sel(e))
+        s_a, (_, e_a) = ev(s_start)
+        J_a = J_of(e_a)
         ds = 0.04 if s_a + 0.04 <= 1.0 else -0.04
-        s_b, (J_b, e_b) = ev(s_a + ds)
+        s_b, (_, e_b) = ev(s_a + ds)
+        J_b = J_of(e_b)
         for _ in range(max_iter):
             if J_b < J_a:
                 s_a, J_a, e_a, s_b, J_b, e_b = s_b, J_b, e_b, s_a, J_a, e_a
-            jac = (e_b - e_a) / (s_b - s_a)
+            jac = (sel(e_b) - sel(e_a)) / (s_b - s_a)
             jj = float(jac @ jac)
             if jj <= 0:
                 break
-            step = -float(e_a @ jac) / jj
-            step = float(np.clip(step, -0.35, 0.35))
+            step = float(np.clip(-float(sel(e_a) @ jac) / jj, -0.35, 0.35))
             s_new = float(np.clip(s_a + step, 0.0, 1.0))
             if abs(s_new - s_a) < 1e-3:
                 break
-            s_new, (J_new, e_new) = ev(s_new)
+            s_new, (_, e_new) = ev(s_new)
+            J_new = J_of(e_new)
             if J_new >= J_a:
-                s_half, (J_half, e_half) = ev(0.5 * (s_new + s_a))
-                if J_half < J_new:
-                    s_new, J_new, e_new = s_half, J_half, e_half
+                s_half, (_, e_half) = ev(0.5 * (s_new + s_a))
+                if J_of(e_half) < J_new:
+                    s_new, J_new, e_new = s_half, J_of(e_half), e_half
             s_b, J_b, e_b = s_new, J_new, e_new
-        return (s_a, J_a) if J_a <= J_b else (s_b, J_b)
+        s_end = s_a if J_a <= J_b else s_b
+        return s_end, cache[round(s_end, 6)][0]
 
     start = spec.to_unit(_model_value(ctx, effect_id))
     s_best, J_best = descend(start)
+    # the displacement alone is a smooth function of most parameters (quasi-static
+    # response): its optimum is a start that avoids the acceleration's phase minima
+    s_disp, _ = descend(start, rows_disp)
+    if abs(s_disp - s_best) >= 0.01:
+        s_new, J_new = descend(s_disp)
+        if J_new < J_best:
+            s_best, J_best = s_new, J_new
     for s in probes:
         if abs(s - s_best) < 0.15 or abs(s - start) < 0.15:
             continue
