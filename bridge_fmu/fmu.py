@@ -38,7 +38,7 @@ from .parameters import PRESETS, BridgeParameters
 from .variables import DEFAULT_PRESET, bridge_variables
 
 DEFAULT_STEP_S = PRESETS[DEFAULT_PRESET].time_step_s
-STATE_FORMAT = "vbi-bridge-fmu-state/1"
+STATE_FORMAT = "vbi-bridge-fmu-state/2"
 TIME_TOLERANCE = 1e-9   # relative: doStep must start where the last one ended
 MAX_CACHED_STEPS = 8    # factorisations kept for different communication step sizes
 _TYPES = {"Real": Real, "Integer": Integer, "Boolean": Boolean}
@@ -63,11 +63,11 @@ class BridgeSlave(Fmi2Slave):
         n = int(self.n_ports)
         self.table = bridge_variables(n)
         self._par = {v.name: v.start for v in self.table if v.causality == "parameter"}
-        self._x = np.array([v.start for v in self.table if v.group == "x"], dtype=float)
-        self._F = np.zeros(n)
-        self._w = np.zeros(n)
-        self._v = np.zeros(n)
-        self._sensors = np.zeros((3, 2))  # (w, v, a) x (mid-span, sensor_x_m)
+        # Real inputs and outputs in one buffer [x, F, w, v, sensors]; the names are views.
+        self._io = np.zeros(4 * n + 6)
+        self._x, self._F, self._w, self._v = (self._io[k * n:(k + 1) * n] for k in range(4))
+        self._x[:] = [v.start for v in self.table if v.group == "x"]
+        self._sensors = self._io[4 * n:].reshape(3, 2)  # (w, v, a) x (mid-span, sensor_x_m)
         self._mode = "instantiated"
         self._failed = False
         self._error = ""
@@ -84,6 +84,8 @@ class BridgeSlave(Fmi2Slave):
         self._sensor_dofs = self._sensor_n = None
         self._get = {kind: {} for kind in _TYPES}  # per FMI type: value reference -> getter
         self._set = {kind: {} for kind in _TYPES}
+        offsets = {"x": 0, "F": n, "w": 2 * n, "v": 3 * n, "midspan": 4 * n, "sensor": 4 * n}
+        self._io_index = {}  # value reference of a Real input or output -> position in _io
         for var in self.table:
             getter, setter = self._accessors(var)
             scalar = _TYPES[var.kind](
@@ -94,6 +96,13 @@ class BridgeSlave(Fmi2Slave):
             self.register_variable(scalar)
             self._get[var.kind][scalar.value_reference] = getter
             self._set[var.kind][scalar.value_reference] = setter
+            if var.group in offsets:
+                column = 1 if var.group == "sensor" else 0
+                where = offsets[var.group] + (2 * var.index + column if var.group in
+                                              ("midspan", "sensor") else var.index)
+                self._io_index[scalar.value_reference] = where
+        self._input_index = {vr: k for vr, k in self._io_index.items() if k < 2 * n}
+        self._io_vrs, self._input_vrs = frozenset(self._io_index), frozenset(self._input_index)
 
     # -- variable access ----------------------------------------------------
     def _accessors(self, var):
@@ -153,6 +162,9 @@ class BridgeSlave(Fmi2Slave):
         try:
             if self._mode == "init" and self._dirty:
                 self._refresh_initial_outputs()
+            if kind == "Real" and self._io_vrs.issuperset(vrs):  # inputs and outputs only
+                values, where = self._io.tolist(), self._io_index
+                return [values[where[vr]] for vr in vrs]
             get = self._get[kind]
             return [cast(get[vr]()) for vr in vrs]
         except Exception as exc:  # noqa: BLE001 - raising here is fmi2Fatal in pythonfmu
@@ -161,6 +173,12 @@ class BridgeSlave(Fmi2Slave):
 
     def _write(self, vrs, values, kind, cast):
         try:
+            if kind == "Real" and self._input_vrs.issuperset(vrs):  # inputs only
+                io, where = self._io, self._input_index
+                for vr, value in zip(vrs, values):
+                    io[where[vr]] = float(value)
+                self._dirty = True
+                return
             put = self._set[kind]
             for vr, value in zip(vrs, values):
                 put[vr](cast(value))
@@ -312,9 +330,7 @@ class BridgeSlave(Fmi2Slave):
                 "failed": self._failed, "error": self._error, "params": dict(self._par),
                 "params_token": self._par_token,
                 "start_time": self._start_time, "time": self._time,
-                "x": self._x.copy(), "F": self._F.copy(), "w": self._w.copy(),
-                "v": self._v.copy(), "sensors": self._sensors.copy(),
-                "x_last": self._x_last, "uva": self._state}
+                "io": self._io.copy(), "x_last": self._x_last, "uva": self._state}
         except Exception as exc:  # noqa: BLE001
             self._fail(f"fmi2GetFMUstate failed: {exc!r}")
             return {"invalid": f"fmi2GetFMUstate failed: {exc!r}"}
@@ -332,8 +348,7 @@ class BridgeSlave(Fmi2Slave):
                 self._par = dict(state["params"])
                 self._par_token = object()
             self._start_time, self._time = state["start_time"], state["time"]
-            for name in ("x", "F", "w", "v", "sensors"):
-                getattr(self, "_" + name)[...] = state[name]
+            self._io[:] = state["io"]
             self._x_last = state["x_last"]          # never modified in place
             uva = state["uva"]
             if isinstance(uva, np.ndarray):      # a deserialised state

@@ -174,6 +174,7 @@ class BridgeModel:
         dofs, n, _, _ = self.mesh.interpolation([params.sensor_position_m])
         self._sensor = (dofs[0], n[0])
         self._points: ContactPoints | None = None
+        self._reuse_sq = 0.0  # squared position change [m²] up to which _points is reused
         self._n_dofs = self.mesh.n_dofs
         # Newmark in matrix form on the rows (u, v, a) of a state: the history part
         # of the right-hand side is M·(c_M·uva) + K·(c_K·uva), and the new state is
@@ -254,14 +255,15 @@ class BridgeModel:
         cached = self._points
         if cached is not None and cached.x.shape == x.shape:
             d = x - cached.x
-            # ... unless a point crosses a span end: the weights jump there
-            if float(np.vdot(d, d)) <= POSITION_REUSE_M ** 2 and np.array_equal(
-                    (x >= 0.0) & (x <= self.mesh.span_m), cached.on_span):
+            # ... unless a point may cross a span end, where the weights jump
+            if float(np.vdot(d, d)) <= self._reuse_sq:
                 return cached
         dofs, n, dn, on_span = self.mesh.interpolation(x)
         points = ContactPoints(x.copy(), dofs, n, dn, np.asarray(self.profile.elevation_m(x), float),
                                np.asarray(self.profile.slope(x), float), on_span)
         self._points = points
+        end_margin = float(np.min(np.minimum(np.abs(x), np.abs(x - self.mesh.span_m)), initial=np.inf))
+        self._reuse_sq = min(POSITION_REUSE_M, 0.5 * end_margin) ** 2
         return points
 
     def load_vector(self, x_m: np.ndarray, force_N: np.ndarray) -> np.ndarray:

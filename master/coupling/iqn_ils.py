@@ -73,9 +73,9 @@ def qr2_filter(V: np.ndarray, limit: float):
     part's norm is |R_jj|, so the test costs one QR per dropped column.
     """
     norms = np.sqrt(np.einsum("ij,ij->j", V, V))
-    keep = [j for j in range(V.shape[1]) if norms[j] > 0 and np.isfinite(norms[j])]
+    keep = np.flatnonzero((norms > 0) & np.isfinite(norms)).tolist()
     while keep:
-        qr = HouseholderQR(V[:, keep])
+        qr = HouseholderQR(V[:, keep] if len(keep) < V.shape[1] else V)
         bad = np.flatnonzero(np.abs(qr.r_diagonal()) < limit * norms[keep])
         if bad.size == 0:
             return keep, qr
