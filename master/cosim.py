@@ -113,11 +113,13 @@ def simulate(description: SystemDescription, algorithm: CouplingAlgorithm, step_
 # -- scenarios ----------------------------------------------------------------------
 
 @contextlib.contextmanager
-def scenario_system(scenario, fmu_dir: str | Path | None = None):
+def scenario_system(scenario, fmu_dir: str | Path | None = None, parameters: dict | None = None):
     """Yield the scenario's :class:`SystemDescription`, via an SSP written to a temp folder.
 
     ``fmu_dir`` None means the project's ``fmus/`` (built by
-    :func:`master.fmu_build.ensure_fmus` if missing or older than the sources).
+    :func:`master.fmu_build.ensure_fmus` if missing or older than the sources);
+    ``parameters``: extra FMU parameter values per component name
+    (:func:`master.ssp.ssp_system`).
     """
     from .ssp import write_ssp
     if fmu_dir is None:  # the project's fmus/ folder, built when missing or stale
@@ -129,7 +131,7 @@ def scenario_system(scenario, fmu_dir: str | Path | None = None):
                               "(python build.py)")
     with tempfile.TemporaryDirectory(prefix="vbi_scenario_") as tmp:
         path = Path(tmp) / f"{scenario.name}.ssp"
-        written = write_ssp(scenario, path, fmu_dir)
+        written = write_ssp(scenario, path, fmu_dir, parameters=parameters)
         with open_system_description(written if written is not None else path) as desc:
             yield desc
 
@@ -187,7 +189,7 @@ def run_cosim(scenario, coupling="iqn-ils", rel_tol: float = 1e-10, abs_tol: flo
               max_iterations: int = 50, extrapolation=None, fmu_dir=None,
               progress: bool | None = None, record_vehicles: bool = False,
               description: SystemDescription | None = None, factory=None,
-              **options) -> SimulationResult:
+              fmu_parameters: dict | None = None, **options) -> SimulationResult:
     """Co-simulate one passage; the result has the monolithic solver's leading columns.
 
     ``coupling`` is a registry name (``jacobi``, ``gauss-seidel``, ``aitken``,
@@ -197,6 +199,8 @@ def run_cosim(scenario, coupling="iqn-ils", rel_tol: float = 1e-10, abs_tol: flo
     implicit schemes, ``extrapolation`` (zoh/linear) to the predictor and
     ``options`` to the algorithm's constructor.  ``description`` and
     ``factory`` replace the FMUs (tests run in-process stand-ins that way).
+    ``fmu_parameters`` sets FMU parameters the scenario does not carry, per
+    component name (``{"bridge": {"entry_step_height_m": 0.004}, "car2": {...}}``).
     ``metadata['coupling_summary']`` holds the iteration report.
     """
     algorithm = make_algorithm(coupling, rel_tol, abs_tol, max_iterations, extrapolation, **options)
@@ -209,8 +213,11 @@ def run_cosim(scenario, coupling="iqn-ils", rel_tol: float = 1e-10, abs_tol: flo
                         serial_order(desc), progress=progress, label=label, metadata=meta)
 
     if description is not None:
+        if fmu_parameters:
+            raise ValueError("fmu_parameters apply to a scenario's own system, not to a "
+                             "given description")
         return go(description)
-    with scenario_system(scenario, fmu_dir) as desc:
+    with scenario_system(scenario, fmu_dir, fmu_parameters) as desc:
         return go(desc)
 
 

@@ -44,11 +44,29 @@ def fmus_are_current(fmu_dir: Path) -> bool:
 
 
 def ensure_fmus(fmu_dir: Path | str | None = None) -> Path:
-    """The folder of current FMUs, building them with ``build.py`` if needed."""
+    """The folder of current FMUs, building them with ``build.py`` if needed.
+
+    Processes that need the same folder at once (dask workers) build it once:
+    the check and the build run under an exclusive lock on ``.build.lock`` in
+    the folder (where the platform has ``fcntl``).
+    """
     fmu_dir = Path(fmu_dir) if fmu_dir is not None else DEFAULT_FMU_DIR
     if fmus_are_current(fmu_dir):
         log.info("FMUs in %s are current; reusing them", fmu_dir)
         return fmu_dir
+    fmu_dir.mkdir(parents=True, exist_ok=True)
+    with open(fmu_dir / ".build.lock", "w") as lock:
+        try:
+            import fcntl
+            fcntl.flock(lock, fcntl.LOCK_EX)   # released when the file closes
+        except ImportError:                    # no fcntl: no lock (one process at a time)
+            pass
+        if fmus_are_current(fmu_dir):          # another process built them meanwhile
+            return fmu_dir
+        return _build(fmu_dir)
+
+
+def _build(fmu_dir: Path) -> Path:
     print(f"building FMUs into {fmu_dir} ...", file=sys.stderr)
     proc = subprocess.run([sys.executable, str(ROOT / "build.py"), "--out", str(fmu_dir)],
                           cwd=ROOT, capture_output=True, text=True)

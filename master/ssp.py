@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import math
 import zipfile
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from xml.etree import ElementTree as ET
 
@@ -98,8 +98,49 @@ def car_name(k: int) -> str:
     return f"car{k}"
 
 
-def ssp_system(scenario: Scenario, n_ports: int = 32) -> SspSystem:
-    """The FMU system of ``scenario`` for a Bridge.fmu with ``n_ports`` contact ports."""
+def ssp_system(scenario: Scenario, n_ports: int = 32, parameters: dict | None = None
+               ) -> SspSystem:
+    """The FMU system of ``scenario`` for a Bridge.fmu with ``n_ports`` contact ports.
+
+    ``parameters`` maps component names (``bridge``, ``car1`` …) to extra FMU
+    parameter values (e.g. the track-effect parameters of the bridge FMU),
+    which override or add to those the scenario gives.
+    """
+    system = _scenario_ssp_system(scenario, n_ports)
+    return system if not parameters else with_parameters(system, parameters, n_ports)
+
+
+def with_parameters(system: SspSystem, parameters: dict, n_ports: int) -> SspSystem:
+    """``system`` with extra parameter values per component (names checked against the FMU)."""
+    by_name = {c.name: c for c in system.components}
+    unknown = sorted(set(parameters) - set(by_name))
+    if unknown:
+        raise ScenarioError("ssp parameters for components", unknown,
+                            f"are not in the system (components: {sorted(by_name)})")
+    components = []
+    for c in system.components:
+        extra = parameters.get(c.name)
+        if not extra:
+            components.append(c)
+            continue
+        table = bridge_variables(n_ports) if c.fmu == BRIDGE_FMU else vehicle_variables(
+            next(m for m, f in FMU_NAMES.items() if f == c.fmu))
+        variables = {v.name: v for v in table if v.causality == "parameter"}
+        cast = {"Real": float, "Integer": int, "Boolean": bool}
+        values = dict(c.parameters)
+        for name, value in extra.items():
+            if name not in variables:
+                raise ScenarioError(f"ssp parameter of {c.name}", name,
+                                    f"is not a parameter of {c.fmu}.fmu")
+            values[name] = cast[variables[name].kind](value)
+        known = {k.name for k in c.connectors}
+        connectors = c.connectors + tuple(Connector(n, "parameter", variables[n].kind)
+                                          for n in extra if n not in known)
+        components.append(replace(c, connectors=connectors, parameters=values))
+    return replace(system, components=tuple(components))
+
+
+def _scenario_ssp_system(scenario: Scenario, n_ports: int) -> SspSystem:
     n_axles = WHEELSETS_PER_CAR * len(scenario.train.cars)
     if n_axles > n_ports:
         raise ScenarioError(
@@ -162,17 +203,17 @@ def _bridge_component(scenario: Scenario, n_ports: int, n_axles: int) -> Compone
 # writing
 # ---------------------------------------------------------------------------
 def write_ssp(scenario: Scenario, path: str | Path, fmu_dir: str | Path,
-              n_ports: int | None = None) -> Path:
+              n_ports: int | None = None, parameters: dict | None = None) -> Path:
     """Write the SSP package of ``scenario`` to ``path`` with the FMUs of ``fmu_dir``.
 
-    ``n_ports`` defaults to the contact ports of ``fmu_dir/Bridge.fmu``.
-    Returns the path written.
+    ``n_ports`` defaults to the contact ports of ``fmu_dir/Bridge.fmu``;
+    ``parameters`` as in :func:`ssp_system`.  Returns the path written.
     """
     fmu_dir, path = Path(fmu_dir), Path(path)
     bridge_fmu = fmu_dir / f"{BRIDGE_FMU}.fmu"
     if n_ports is None:
         n_ports = count_contact_ports(bridge_fmu)
-    system = ssp_system(scenario, n_ports)
+    system = ssp_system(scenario, n_ports, parameters)
     sources = {c.fmu: fmu_dir / f"{c.fmu}.fmu" for c in system.components}
     for fmu, source in sources.items():
         if not source.is_file():

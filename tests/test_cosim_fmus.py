@@ -126,3 +126,29 @@ def test_missing_connection_in_ssd_is_refused(built_fmus, tmp_path):
     with pytest.raises(SystemDescriptionError, match="missing connection") as info:
         run_ssp(tmp_path / "pkg", step_s=sc.time_step_s, stop_time_s=0.1)
     assert "car1.contact[2].w" in str(info.value)
+
+
+def test_track_effect_parameters_reach_the_bridge_fmu(built_fmus):
+    """run_cosim's fmu_parameters build the same rail as the monolithic solver's profile."""
+    from bridge_fmu.irregularities import EntryStep, RailJoint
+    from bridge_fmu.track import CompositeProfile
+    from master.diagnosis.confirm import bridge_fmu_parameters
+    sc = short()
+    profile = CompositeProfile([EntryStep(0.003), RailJoint(4.0, 0.002)])
+    smooth = run_monolithic(sc, progress=False)
+    ref = run_monolithic(sc, profile=profile, progress=False)
+    assert rel_l2(smooth.acceleration_m_s2, ref.acceleration_m_s2) > 0.1   # the effect matters
+    res = run_cosim(sc, coupling="iqn-ils", fmu_dir=built_fmus, progress=False,
+                    fmu_parameters={"bridge": bridge_fmu_parameters(profile)})
+    assert rel_l2(res.displacement_m, ref.displacement_m) < 1e-6
+    assert rel_l2(res.acceleration_m_s2, ref.acceleration_m_s2) < 1e-6
+
+
+def test_unknown_fmu_parameter_is_refused_by_name(built_fmus):
+    from master.errors import ScenarioError
+    with pytest.raises(ScenarioError, match="entry_step_hieght_m"):
+        run_cosim(short(), fmu_dir=built_fmus, progress=False,
+                  fmu_parameters={"bridge": {"entry_step_hieght_m": 0.003}})
+    with pytest.raises(ScenarioError, match="car9"):
+        run_cosim(short(), fmu_dir=built_fmus, progress=False,
+                  fmu_parameters={"car9": {"payload_mass_kg": 0.0}})

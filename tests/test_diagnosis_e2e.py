@@ -98,3 +98,28 @@ def test_column_responses_superpose_exactly():
         full = run_monolithic(sc, profile=p, progress=False)
         diff = full.acceleration_m_s2 - base.acceleration_m_s2
         np.testing.assert_allclose(cols.acceleration_m_s2[:, k], diff, atol=1e-8 * np.abs(diff).max())
+
+
+def test_verdict_is_confirmed_by_the_cosimulation(step_campaign, built_fmus):
+    """The entry step's before/after gaps from the FMUs equal the monolithic ones."""
+    report = diagnose(step_campaign, None, scheduler="serial", candidates=["entry_step"],
+                      figures=False, fmu_dir=built_fmus)
+    conf = report["cosim_confirmation"]
+    assert report["verdict"] == "entry_step" and conf["status"] == "ok", conf
+    assert conf["holdout_before"] == pytest.approx(report["gap"]["holdout_before"], rel=1e-6)
+    assert conf["holdout_after"] == pytest.approx(report["gap"]["holdout_after"], rel=1e-6)
+    assert conf["max_relative_difference"]["displacement"] < 1e-6
+
+
+def test_fmu_parameters_of_model_setups():
+    from bridge_fmu.irregularities import BSplineProfile, EntryStep, RandomIrregularity
+    from master.diagnosis.confirm import NotConfirmable, bridge_fmu_parameters
+    assert bridge_fmu_parameters(None) == {}
+    assert bridge_fmu_parameters(EntryStep(-0.002, ramp_m=0.5)) == {
+        "entry_step_height_m": -0.002, "entry_step_ramp_m": 0.5}
+    assert bridge_fmu_parameters(RandomIrregularity(1e-3, -15.0, 30.0, seed=4))[
+        "track_irregularity_seed"] == 4
+    with pytest.raises(NotConfirmable, match="BSplineProfile"):
+        bridge_fmu_parameters(BSplineProfile(-20.0, 0.5, np.zeros(12)))
+    with pytest.raises(NotConfirmable, match="EntryStep"):
+        bridge_fmu_parameters(EntryStep(0.002, x_m=3.0))

@@ -82,7 +82,8 @@ def diagnose_main(args) -> int:
     report = diagnose(args.campaign, out, baseline_model=args.baseline_model,
                       scheduler=args.scheduler, workers=args.workers,
                       candidates=args.candidates.split(",") if args.candidates else None,
-                      figures=not args.no_figures, confirm=not args.no_cosim)
+                      figures=not args.no_figures, confirm=not args.no_cosim,
+                      fmu_dir=args.fmu_dir)
     conf = f" (confounded with {', '.join(report['confounded_with'])})" \
         if report["confounded_with"] else ""
     loc = report["location"]
@@ -141,6 +142,8 @@ def add_diagnosis_parsers(subparsers) -> None:
     dia.add_argument("--no-figures", action="store_true", help="skip the figures")
     dia.add_argument("--no-cosim", action="store_true",
                      help="skip the co-simulation confirmation of the verdict")
+    dia.add_argument("--fmu-dir", default=None,
+                     help="folder of the built FMUs for the confirmation (default: fmus/)")
     dia.set_defaults(execute=diagnose_main)
 
     bl = subparsers.add_parser("blind", help="blind test of the diagnosis on hidden truths")

@@ -6,9 +6,15 @@ passages through ``master.cosim.run_cosim`` (the FMUs coupled by the
 co-simulation master, one dask task per run) and reports the held-out gap
 before and after from the co-simulation, and how closely the co-simulated
 signals agree with the monolithic ones.  It never fakes a result: when the
-co-simulation is not available, or the FMUs cannot represent the effect (a
-rail profile or a wheel defect: the FMUs have no such parameter yet), the
-confirmation says so and why.
+co-simulation is not available, or the FMUs cannot represent the effect,
+the confirmation says so and why.
+
+Rail profiles reach the bridge FMU as its track-effect parameters
+(:func:`bridge_fmu_parameters`: entry step, dipped joint, seeded random
+irregularity).  Not representable: an *identified* profile (the B-spline
+rail of ``track_irregularity``'s fit) and wheel flats (the car FMU feeds the
+flat's geometric shape to its contact, the diagnosis's linear model the
+wheel-centre flight path, so the two would not be the same model).
 """
 from __future__ import annotations
 
@@ -52,17 +58,73 @@ def verdict_setup(ctx, verdict: str, chosen: dict):
     return apply_effect(ctx.setup, verdict, p)
 
 
+class NotConfirmable(ValueError):
+    """The FMUs have no parameters for a part of the model setup (the message says which)."""
+
+
+def bridge_fmu_parameters(profile) -> dict:
+    """Bridge FMU parameters that build ``profile`` (None: flat track), or raise NotConfirmable."""
+    from bridge_fmu.irregularities import EntryStep, RailJoint, RandomIrregularity
+    from bridge_fmu.track import CompositeProfile, FlatProfile
+    if profile is None or isinstance(profile, FlatProfile):
+        return {}
+    parts = profile.parts if isinstance(profile, CompositeProfile) else (profile,)
+    out: dict = {}
+    seen: set[str] = set()
+    for part in parts:
+        kind = type(part).__name__
+        if kind in seen:
+            raise NotConfirmable(f"the bridge FMU takes one {kind} (this profile has more)")
+        seen.add(kind)
+        if isinstance(part, EntryStep) and part.x_m == 0.0:
+            out.update(entry_step_height_m=part.height_m, entry_step_ramp_m=part.ramp_m)
+        elif isinstance(part, RailJoint):
+            out.update(rail_joint_x_m=part.x_m, rail_joint_depth_m=part.depth_m,
+                       rail_joint_length_m=part.length_m)
+        elif isinstance(part, RandomIrregularity) and _fmu_default_spectrum(part):
+            out.update(track_irregularity_rms_m=part.rms_m, track_irregularity_seed=part.seed,
+                       track_irregularity_x_start_m=part.x_start_m,
+                       track_irregularity_x_end_m=part.x_end_m)
+        else:
+            raise NotConfirmable(f"the bridge FMU has no parameters for a {kind} rail profile "
+                                 "(an identified profile is not an FMU parameter)")
+    return out
+
+
+def _fmu_default_spectrum(part) -> bool:
+    """Whether a random irregularity uses the spectrum settings the bridge FMU builds."""
+    from bridge_fmu.irregularities import RandomIrregularity
+    ref = RandomIrregularity(part.rms_m, part.x_start_m, part.x_end_m, seed=part.seed)
+    return all(getattr(ref, k) == getattr(part, k) for k in
+               ("wavelength_min_m", "wavelength_max_m", "taper_m", "shape")) \
+        and len(ref.omega) == len(part.omega)
+
+
+def fmu_parameters(setup) -> dict:
+    """Per-component FMU parameters for ``setup`` beyond its scenario, or raise NotConfirmable."""
+    if setup.wheel_flat is not None:
+        raise NotConfirmable("the car FMUs feed a flat's geometric shape to the contact, the "
+                             "diagnosis's linear model its flight path: not the same model")
+    bridge = bridge_fmu_parameters(setup.profile)
+    return {"bridge": bridge} if bridge else {}
+
+
 def _cosim_task(ctx, item):
-    setup, index, coupling = item
+    setup, index, coupling, fmu_dir = item
     run_cosim, why = _cosim()
     p = ctx.passages[index]
-    res = run_cosim(scenario_for(setup, p), coupling=coupling)
+    res = run_cosim(scenario_for(setup, p), coupling=coupling, progress=False,
+                    fmu_dir=fmu_dir, fmu_parameters=fmu_parameters(setup))
     return model_on_grid(res.time_s, res.displacement_m, res.acceleration_m_s2, p.n,
                          p.time_step_s, setup.lowpass_hz, setup.acceleration_gain)
 
 
-def confirm_with_cosim(ctx, verdict: str, scored, executor=None, coupling: str = COUPLING) -> dict:
-    """Held-out gap before/after from the co-simulation, or the reason it cannot be had."""
+def confirm_with_cosim(ctx, verdict: str, scored, executor=None, coupling: str = COUPLING,
+                       fmu_dir=None) -> dict:
+    """Held-out gap before/after from the co-simulation, or the reason it cannot be had.
+
+    ``fmu_dir``: folder of the built FMUs (default ``fmus/``, built when stale).
+    """
     run_cosim, why = _cosim()
     if run_cosim is None:
         return {"status": "unavailable", "reason": why}
@@ -73,17 +135,15 @@ def confirm_with_cosim(ctx, verdict: str, scored, executor=None, coupling: str =
         setups["after"] = verdict_setup(ctx, verdict, chosen)
         monolithic["after"] = chosen["holdout_predictions"]
     for setup in setups.values():
-        if setup.profile is not None:
-            return {"status": "not_confirmable",
-                    "reason": "the bridge FMU has no rail-profile parameter (needed by "
-                              f"{verdict}); run_cosim takes none"}
-        if setup.wheel_flat is not None:
-            return {"status": "not_confirmable",
-                    "reason": "the vehicle FMUs have no wheel-defect parameter (needed by "
-                              "wheel_flat); run_cosim takes none"}
+        try:
+            fmu_parameters(setup)
+        except NotConfirmable as exc:
+            return {"status": "not_confirmable", "reason": f"{verdict}: {exc}"}
     start = time.perf_counter()
-    items = [(setup, i, coupling) for setup in setups.values() for i in ctx.holdout]
     try:
+        from ..fmu_build import ensure_fmus
+        fmu_dir = str(ensure_fmus(fmu_dir))  # once, before the tasks need them
+        items = [(setup, i, coupling, fmu_dir) for setup in setups.values() for i in ctx.holdout]
         if executor is not None:
             runs = executor.map(_cosim_task, ctx, items)
         else:

@@ -78,13 +78,14 @@ def run_candidate(ctx, effect_id: str) -> dict:
 def diagnose(campaign_dir, out_dir=None, baseline_model: str = "tmo",
              scheduler: str | None = None, workers: int = 2, candidates=None,
              figures: bool = True, confirm: bool = True,
-             thresholds: Thresholds = Thresholds(), executor=None) -> dict:
+             thresholds: Thresholds = Thresholds(), executor=None, fmu_dir=None) -> dict:
     """Diagnose the campaign in ``campaign_dir``; writes ``out_dir`` if given; returns the report.
 
     ``scheduler``: None (local dask cluster of ``workers`` processes), an
     address, or ``"serial"`` (in-process).  ``candidates``: effect ids to try
     (default: the whole catalogue).  ``executor``: an executor to reuse
-    (overrides ``scheduler``).
+    (overrides ``scheduler``).  ``fmu_dir``: the built FMUs of the
+    co-simulation confirmation (default ``fmus/``, built when stale).
     """
     t0 = time.perf_counter()
     if baseline_model not in LOAD_MODELS:
@@ -121,7 +122,8 @@ def diagnose(campaign_dir, out_dir=None, baseline_model: str = "tmo",
         confirmation = None
         if confirm:
             from .confirm import confirm_with_cosim
-            confirmation = confirm_with_cosim(ctx, decision["verdict"], scored, executor=ex)
+            confirmation = confirm_with_cosim(ctx, decision["verdict"], scored, executor=ex,
+                                              fmu_dir=fmu_dir)
     finally:
         if own:
             ex.close()
