@@ -114,8 +114,8 @@ class BridgeState:
 @dataclass(frozen=True)
 class ContactPoints:
     """Contact positions x [m] with their reduced DOFs (k, 4), Hermite weights n
-    (k, 4) and x-derivatives dn [1/m] (zero off the span), rail profile r_m [m],
-    its slope [-] and the mask of the points on the span."""
+    (k, 4) and x-derivatives dn [1/m] (zero off the span), rail profile r_m [m]
+    and its slope [-]."""
 
     x: np.ndarray
     dofs: np.ndarray
@@ -123,7 +123,6 @@ class ContactPoints:
     dn: np.ndarray
     r_m: np.ndarray
     slope: np.ndarray
-    on_span: np.ndarray
 
 
 @dataclass(frozen=True)
@@ -258,9 +257,9 @@ class BridgeModel:
             # ... unless a point may cross a span end, where the weights jump
             if float(np.vdot(d, d)) <= self._reuse_sq:
                 return cached
-        dofs, n, dn, on_span = self.mesh.interpolation(x)
+        dofs, n, dn, _ = self.mesh.interpolation(x)
         points = ContactPoints(x.copy(), dofs, n, dn, np.asarray(self.profile.elevation_m(x), float),
-                               np.asarray(self.profile.slope(x), float), on_span)
+                               np.asarray(self.profile.slope(x), float))
         self._points = points
         end_margin = float(np.min(np.minimum(np.abs(x), np.abs(x - self.mesh.span_m)), initial=np.inf))
         self._reuse_sq = min(POSITION_REUSE_M, 0.5 * end_margin) ** 2

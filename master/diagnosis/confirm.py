@@ -86,8 +86,9 @@ def bridge_fmu_parameters(profile) -> dict:
                        track_irregularity_x_start_m=part.x_start_m,
                        track_irregularity_x_end_m=part.x_end_m)
         else:
-            raise NotConfirmable(f"the bridge FMU has no parameters for a {kind} rail profile "
-                                 "(an identified profile is not an FMU parameter)")
+            what = " (an identified profile)" if kind == "BSplineProfile" else ""
+            raise NotConfirmable(f"the bridge FMU has no parameters for this {kind} rail "
+                                 f"profile{what}")
     return out
 
 
