@@ -31,11 +31,11 @@ from pythonfmu.fmi2slave import Fmi2Slave
 from pythonfmu.variables import Boolean, Integer, Real
 
 from .errors import BridgeError, BridgeInputError, BridgeParameterError
-from .irregularities import EntryStep, RailJoint, RandomIrregularity
+from .irregularities import BSplineProfile, EntryStep, RailJoint, RandomIrregularity
 from .track import CompositeProfile, FlatProfile, RailProfile
 from .model import BridgeModel, BridgeState, NewmarkScheme
 from .parameters import PRESETS, BridgeParameters
-from .variables import DEFAULT_PRESET, bridge_variables
+from .variables import DEFAULT_PRESET, PROFILE_COEFFICIENTS, bridge_variables
 
 DEFAULT_STEP_S = PRESETS[DEFAULT_PRESET].time_step_s
 STATE_FORMAT = "vbi-bridge-fmu-state/2"
@@ -80,7 +80,6 @@ class BridgeSlave(Fmi2Slave):
         self._models: dict[float, BridgeModel] = {}
         self._last_model = None  # (step size, model) of the latest doStep
         self._active = np.ones(n)  # 1 for the ports in use (n_contacts), 0 above
-        self._par_token = object()  # replaced whenever a parameter is set
         self._sensor_dofs = self._sensor_n = None
         self._get = {kind: {} for kind in _TYPES}  # per FMI type: value reference -> getter
         self._set = {kind: {} for kind in _TYPES}
@@ -129,8 +128,7 @@ class BridgeSlave(Fmi2Slave):
                 self._fail(f"parameter {name} = {value!r} cannot be set after "
                            "initialisation (variability fixed)")
                 return
-            self._par[name] = value
-            self._par_token = object()
+            self._par = {**self._par, name: value}   # never changed in place: states share it
             self._dirty = True
         return setter
 
@@ -327,8 +325,7 @@ class BridgeSlave(Fmi2Slave):
         try:
             return {
                 "format": STATE_FORMAT, "n_ports": int(self.n_ports), "mode": self._mode,
-                "failed": self._failed, "error": self._error, "params": dict(self._par),
-                "params_token": self._par_token,
+                "failed": self._failed, "error": self._error, "params": self._par,
                 "start_time": self._start_time, "time": self._time,
                 "io": self._io.copy(), "x_last": self._x_last, "uva": self._state}
         except Exception as exc:  # noqa: BLE001
@@ -342,11 +339,10 @@ class BridgeSlave(Fmi2Slave):
                 self._fail(f"fmi2SetFMUstate refused: {problem}")
                 return
             self._mode, self._failed, self._error = state["mode"], state["failed"], state["error"]
-            same = state.get("params_token") is self._par_token or state["params"] == self._par
+            same = state["params"] is self._par or state["params"] == self._par
             reconfigure = not same or self._config is None
             if not same:
                 self._par = dict(state["params"])
-                self._par_token = object()
             self._start_time, self._time = state["start_time"], state["time"]
             self._io[:] = state["io"]
             self._x_last = state["x_last"]          # never modified in place
@@ -362,9 +358,8 @@ class BridgeSlave(Fmi2Slave):
 
     @staticmethod
     def _fmu_state_to_bytes(state) -> bytes:
-        if isinstance(state, dict):   # the token only identifies parameters in this process
-            state = {k: (v.uva if isinstance(v, BridgeState) else v)
-                     for k, v in state.items() if k != "params_token"}
+        if isinstance(state, dict):
+            state = {k: (v.uva if isinstance(v, BridgeState) else v) for k, v in state.items()}
         return _encode_state(state)
 
     @staticmethod
@@ -375,7 +370,9 @@ class BridgeSlave(Fmi2Slave):
 PROFILE_PARAMETERS = ("entry_step_height_m", "entry_step_ramp_m", "rail_joint_x_m",
                       "rail_joint_depth_m", "rail_joint_length_m", "track_irregularity_rms_m",
                       "track_irregularity_seed", "track_irregularity_x_start_m",
-                      "track_irregularity_x_end_m")
+                      "track_irregularity_x_end_m", "track_profile_n", "track_profile_x0_m",
+                      "track_profile_spacing_m") + tuple(
+    f"track_profile_coefficient[{k}]" for k in range(1, PROFILE_COEFFICIENTS + 1))
 
 
 def rail_profile(p: dict, span_m: float) -> RailProfile:
@@ -395,6 +392,23 @@ def rail_profile(p: dict, span_m: float) -> RailProfile:
         parts.append(RandomIrregularity(
             p["track_irregularity_rms_m"], p["track_irregularity_x_start_m"],
             p["track_irregularity_x_end_m"], seed=int(p["track_irregularity_seed"])))
+    n = p["track_profile_n"]
+    if n != 0:
+        if not 0 < n <= PROFILE_COEFFICIENTS:
+            raise BridgeParameterError("track_profile_n", n,
+                                       f"must lie in 0..{PROFILE_COEFFICIENTS}")
+        coefficients = [p[f"track_profile_coefficient[{k}]"] for k in range(1, n + 1)]
+        bad = next((k for k, c in enumerate(coefficients, 1) if not math.isfinite(c)), None)
+        if bad is not None:
+            raise BridgeParameterError(f"track_profile_coefficient[{bad}]",
+                                       coefficients[bad - 1], "must be finite")
+        x0, spacing = p["track_profile_x0_m"], p["track_profile_spacing_m"]
+        if not math.isfinite(x0):
+            raise BridgeParameterError("track_profile_x0_m", x0, "must be finite")
+        if not (math.isfinite(spacing) and spacing > 0):
+            raise BridgeParameterError("track_profile_spacing_m", spacing,
+                                       "must be a positive finite number")
+        parts.append(BSplineProfile(x0, spacing, coefficients))
     return CompositeProfile(parts) if parts else FlatProfile()
 
 

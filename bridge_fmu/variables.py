@@ -72,6 +72,9 @@ class FmiVariable:
 
 
 DEFAULT_PRESET = "KO30"
+# B-spline coefficients a given rail profile may have (0.5 m spacing over 20 m of approach
+# and a span of up to 100 m).
+PROFILE_COEFFICIENTS = 256
 OFF_SPAN_X_M = -1.0  # start position of a contact port: on the approach, rigid ground
 
 
@@ -130,7 +133,19 @@ def _parameters() -> list[FmiVariable]:
             "Start of the irregular stretch [m] (on the approach; tapered to zero over 2 m)."),
         par("track_irregularity_x_end_m", "m", p.span_m,
             "End of the irregular stretch [m] (usually the span's exit support)."),
-    ]
+        # A measured or identified rail profile: uniform cubic B-splines.
+        par("track_profile_n", None, 0,
+            f"Number of B-spline coefficients of a given rail profile, 0..{PROFILE_COEFFICIENTS} "
+            "[-]; 0 = none. r(x) = sum_j c_j.B((x - x0)/dx - j), cardinal cubic B-splines.",
+            "Integer"),
+        par("track_profile_x0_m", "m", -20.0,
+            "Centre of the first B-spline of the given rail profile [m] from the entry support."),
+        par("track_profile_spacing_m", "m", 0.5,
+            "Spacing dx of the B-splines of the given rail profile [m], > 0."),
+    ] + [par(f"track_profile_coefficient[{k}]", "m", 0.0,
+             f"Coefficient c_{k - 1} of the given rail profile [m], positive downward "
+             "(used when k <= track_profile_n).")
+         for k in range(1, PROFILE_COEFFICIENTS + 1)]
 
 
 def bridge_variables(n_ports: int) -> tuple[FmiVariable, ...]:

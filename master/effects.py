@@ -59,8 +59,9 @@ from bridge_fmu import BridgeParameters
 from bridge_fmu.irregularities import EntryStep, RailJoint, RandomIrregularity
 from bridge_fmu.track import CompositeProfile, RailProfile
 from vehicle_fmu import LOAD_MODELS, Train
-from vehicle_fmu.cars import GRAVITY_M_S2, WHEELS_PER_CAR, linearised_hertz_stiffness
-from vehicle_fmu.wheels import WheelFlat
+from vehicle_fmu.cars import (GRAVITY_M_S2, WHEELS_PER_CAR, WHEELSETS_PER_CAR,
+                              linearised_hertz_stiffness)
+from vehicle_fmu.wheels import FlatFlightPath, WheelFlat, free_fall_acceleration_m_s2
 
 from .errors import VbiError
 from .scenario import Scenario
@@ -320,60 +321,10 @@ def _maybe(spec: EffectSpec, name: str):
 
 
 def free_fall_acceleration(setup: ModelSetup, wheelset: int) -> float:
-    """Downward acceleration [m/s²] of a lifted wheelset: its full static load over its own mass.
-
-    The suspension keeps pushing with about the static load while the
-    wheel is in the air (two-mass oscillator: (m1 + m2)·g/m2; one mass: g).
-    """
-    car = setup.train.cars[wheelset // 4]
-    n = 4
-    if setup.model == "tmo" and car.unsprung_mass_kg > 0:
-        m2 = car.unsprung_mass_kg / n
-        return car.total_mass_kg / n * GRAVITY_M_S2 / m2
-    return GRAVITY_M_S2
-
-
-class FlatFlightPath:
-    """The path of a wheel centre over a flat for linear contact models (downward offset [m]).
-
-    At speed a wheel cannot follow a flat: the rail would have to pull it
-    down.  It leaves the rail and falls freely, z = a·σ²/(2v²) over the
-    rolled distance σ since the flat's start, until it lands on the flat's
-    rising flank, and then follows the flat's versine shape d(σ) back to the
-    round tread.  The offset is min(a·σ²/(2v²), d(σ)) over the flat's length,
-    zero elsewhere: fed to a linear contact it gives the field's force
-    pattern (the load falls to about zero, then the landing strikes) rather
-    than the tension a linear spring would pull into the flat.  ``accel`` [m/s²]
-    is the free-fall acceleration (:func:`free_fall_acceleration`); other
-    arguments as :class:`~vehicle_fmu.wheels.WheelFlat`.
-    """
-
-    def __init__(self, depth_m: float, wheel_radius_m: float, wheelset: int, n_wheelsets: int,
-                 first_contact_m: float, speed_m_s: float, accel_m_s2: float):
-        self.flat = WheelFlat(depth_m, wheel_radius_m, wheelset, n_wheelsets, first_contact_m)
-        if not speed_m_s > 0 or not accel_m_s2 > 0:
-            raise EffectError(f"flat flight path needs a positive speed and acceleration "
-                              f"({speed_m_s!r}, {accel_m_s2!r})")
-        self.curvature = accel_m_s2 / speed_m_s ** 2     # d²z/dσ² of the free flight [1/m]
-
-    def _parts(self, rolled_m):
-        f = self.flat
-        sigma, inside = f._phase(rolled_m)
-        k = 2.0 * math.pi / f.length_m
-        geo = 0.5 * f.depth_m * (1.0 - np.cos(k * sigma))
-        dgeo = 0.5 * f.depth_m * k * np.sin(k * sigma)
-        fall = 0.5 * self.curvature * sigma ** 2
-        dfall = self.curvature * sigma
-        flying = fall < geo
-        return inside, flying, geo, dgeo, fall, dfall
-
-    def offset_m(self, rolled_m):
-        inside, flying, geo, _, fall, _ = self._parts(rolled_m)
-        return np.where(inside, np.where(flying, fall, geo), 0.0) * self.flat.mask
-
-    def slope(self, rolled_m):
-        inside, flying, _, dgeo, _, dfall = self._parts(rolled_m)
-        return np.where(inside, np.where(flying, dfall, dgeo), 0.0) * self.flat.mask
+    """Free-fall acceleration [m/s²] of lifted wheelset ``wheelset`` (0-based, train-wide)
+    of ``setup`` (:func:`vehicle_fmu.wheels.free_fall_acceleration_m_s2`)."""
+    return free_fall_acceleration_m_s2(setup.train.cars[wheelset // WHEELSETS_PER_CAR],
+                                       setup.model)
 
 
 def with_payload(train: Train, mass_per_car_kg: float) -> Train:

@@ -130,11 +130,12 @@ def test_missing_connection_in_ssd_is_refused(built_fmus, tmp_path):
 
 def test_track_effect_parameters_reach_the_bridge_fmu(built_fmus):
     """run_cosim's fmu_parameters build the same rail as the monolithic solver's profile."""
-    from bridge_fmu.irregularities import EntryStep, RailJoint
+    from bridge_fmu.irregularities import BSplineProfile, EntryStep, RailJoint
     from bridge_fmu.track import CompositeProfile
     from master.diagnosis.confirm import bridge_fmu_parameters
     sc = short()
-    profile = CompositeProfile([EntryStep(0.003), RailJoint(4.0, 0.002)])
+    spline = BSplineProfile(-3.0, 0.5, 4e-4 * np.sin(np.arange(30)))   # an identified rail
+    profile = CompositeProfile([EntryStep(0.003), RailJoint(4.0, 0.002), spline])
     smooth = run_monolithic(sc, progress=False)
     ref = run_monolithic(sc, profile=profile, progress=False)
     assert rel_l2(smooth.acceleration_m_s2, ref.acceleration_m_s2) > 0.1   # the effect matters
@@ -152,3 +153,24 @@ def test_unknown_fmu_parameter_is_refused_by_name(built_fmus):
     with pytest.raises(ScenarioError, match="car9"):
         run_cosim(short(), fmu_dir=built_fmus, progress=False,
                   fmu_parameters={"car9": {"payload_mass_kg": 0.0}})
+
+
+def test_wheel_flat_flight_path_reaches_the_car_fmu(built_fmus):
+    """A flat on the second wheelset, as the diagnosis's linear model sees it (flight path)."""
+    from master.diagnosis.confirm import car_fmu_parameters
+    from vehicle_fmu.wheels import FlatFlightPath, free_fall_acceleration_m_s2
+    sc = short()
+    car = sc.train.cars[0]
+    flat = dict(depth_m=5e-4, wheelset=1, phase_m=0.3, path="flight")
+    path = FlatFlightPath(5e-4, car.wheel_radius_m, 1, 4, 0.3, sc.speed_m_s,
+                          free_fall_acceleration_m_s2(car, sc.model))
+    smooth = run_monolithic(sc, progress=False)
+    ref = run_monolithic(sc, wheel_profile=path, progress=False)
+    assert rel_l2(smooth.acceleration_m_s2, ref.acceleration_m_s2) > 0.01   # the flat matters
+    params = car_fmu_parameters(flat, 0)
+    assert params == {"car1": {"wheel_flat_depth_m": 5e-4, "wheel_flat_wheelset": 2,
+                               "wheel_flat_phase_m": 0.3, "wheel_flat_flight_path": True}}
+    res = run_cosim(sc, coupling="iqn-ils", fmu_dir=built_fmus, progress=False,
+                    fmu_parameters=params)
+    assert rel_l2(res.displacement_m, ref.displacement_m) < 1e-6
+    assert rel_l2(res.acceleration_m_s2, ref.acceleration_m_s2) < 1e-6

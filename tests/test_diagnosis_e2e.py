@@ -119,7 +119,9 @@ def test_fmu_parameters_of_model_setups():
         "entry_step_height_m": -0.002, "entry_step_ramp_m": 0.5}
     assert bridge_fmu_parameters(RandomIrregularity(1e-3, -15.0, 30.0, seed=4))[
         "track_irregularity_seed"] == 4
+    spline = bridge_fmu_parameters(BSplineProfile(-20.0, 0.5, np.arange(12) * 1e-5))
+    assert spline["track_profile_n"] == 12 and spline["track_profile_coefficient[12]"] == 1.1e-4
     with pytest.raises(NotConfirmable, match="BSplineProfile"):
-        bridge_fmu_parameters(BSplineProfile(-20.0, 0.5, np.zeros(12)))
+        bridge_fmu_parameters(BSplineProfile(-20.0, 0.5, np.zeros(257)))
     with pytest.raises(NotConfirmable, match="EntryStep"):
         bridge_fmu_parameters(EntryStep(0.002, x_m=3.0))

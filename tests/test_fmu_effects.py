@@ -108,6 +108,11 @@ def test_effect_parameters_match_the_monolithic_solver(built_fmus, open_fmu):
 @pytest.mark.parametrize("fmu_name, values, needle", [
     ("Bridge.fmu", {"rail_joint_depth_m": 0.002, "rail_joint_x_m": 45.0}, "rail_joint_x_m"),
     ("Bridge.fmu", {"track_irregularity_rms_m": -0.001}, "rms_m"),
+    ("Bridge.fmu", {"track_profile_n": 300}, "track_profile_n"),
+    ("Bridge.fmu", {"track_profile_n": 4, "track_profile_spacing_m": -0.5},
+     "track_profile_spacing_m"),
+    ("Bridge.fmu", {"track_profile_n": 4, "track_profile_coefficient[3]": float("nan")},
+     "track_profile_coefficient[3]"),
     ("TwoMassOscillator.fmu", {"wheel_flat_depth_m": 0.001, "wheel_flat_wheelset": 5},
      "wheel_flat_wheelset"),
     ("TwoMassOscillator.fmu", {"payload_mass_kg": -1e5}, "payload"),

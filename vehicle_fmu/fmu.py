@@ -36,7 +36,7 @@ from .cars import WHEELSETS_PER_CAR, en57_car
 from .errors import VehicleError, VehicleInputError, VehicleParameterError
 from .load_models import LOAD_MODELS, wheelset_system
 from .model import VehicleModel, VehicleState
-from .wheels import WheelFlat
+from .wheels import FlatFlightPath, WheelFlat, free_fall_acceleration_m_s2
 from .variables import DEFAULT_CAR, DOF_NAMES, MODEL_CAR_FIELDS, vehicle_variables
 
 DEFAULT_STEP_S = 0.004
@@ -249,8 +249,14 @@ class VehicleSlave(Fmi2Slave):
             if not 1 <= wheelset <= WHEELSETS_PER_CAR:
                 raise VehicleParameterError("wheel_flat_wheelset", wheelset,
                                             f"must lie in 1..{WHEELSETS_PER_CAR}")
-            self._flat = WheelFlat(p["wheel_flat_depth_m"], car.wheel_radius_m, wheelset - 1,
-                                   WHEELSETS_PER_CAR, first_contact_m=p["wheel_flat_phase_m"])
+            if p.get("wheel_flat_flight_path", False):
+                self._flat = FlatFlightPath(
+                    p["wheel_flat_depth_m"], car.wheel_radius_m, wheelset - 1, WHEELSETS_PER_CAR,
+                    p["wheel_flat_phase_m"], self._speed,
+                    free_fall_acceleration_m_s2(car, self.load_model))
+            else:
+                self._flat = WheelFlat(p["wheel_flat_depth_m"], car.wheel_radius_m, wheelset - 1,
+                                       WHEELSETS_PER_CAR, first_contact_m=p["wheel_flat_phase_m"])
 
     def _wheel_offset(self, time_s: float) -> tuple[np.ndarray | float, np.ndarray | float]:
         """Wheel-flat offset [m] and its rate [m/s] at ``time_s``: added to the rail input."""

@@ -148,6 +148,13 @@ def vehicle_variables(model: str) -> tuple[FmiVariable, ...]:
             group="parameter"))
         out.append(_par("wheel_flat_phase_m", "m", 0.0,
                         "Rolled distance from t = 0 at which the flat first meets the rail [m]."))
+        out.append(FmiVariable(
+            "wheel_flat_flight_path", "Boolean", "parameter", "fixed",
+            "false: the contact sees the flat's versine shape (a linear contact then pulls "
+            "the wheel into the flat); true: the wheel-centre path of a wheel that leaves the "
+            "rail and falls freely until it lands on the flat's flank (the field's force "
+            "pattern for a linear contact) [-].", start=False, initial="exact",
+            group="parameter"))
         out.append(_par("newmark_beta", "1", 0.25,
                         "Newmark beta [-] of the wheelset integration (0.25: average "
                         "acceleration)."))

@@ -15,6 +15,7 @@ import math
 
 import numpy as np
 
+from .cars import GRAVITY_M_S2, WHEELSETS_PER_CAR
 from .errors import VehicleParameterError
 
 
@@ -69,3 +70,61 @@ class WheelFlat:
         sigma, inside = self._phase(rolled_m)
         k = 2.0 * math.pi / self.length_m
         return np.where(inside, 0.5 * self.depth_m * k * np.sin(k * sigma), 0.0) * self.mask
+
+
+class FlatFlightPath:
+    """The path of a wheel centre over a flat for linear contact models (downward offset [m]).
+
+    At speed a wheel cannot follow a flat: the rail would have to pull it
+    down.  It leaves the rail and falls freely, z = a·σ²/(2v²) over the
+    rolled distance σ since the flat's start, until it lands on the flat's
+    rising flank, and then follows the flat's versine shape d(σ) back to the
+    round tread.  The offset is min(a·σ²/(2v²), d(σ)) over the flat's length,
+    zero elsewhere: fed to a linear contact it gives the field's force
+    pattern (the load falls to about zero, then the landing strikes) rather
+    than the tension a linear spring would pull into the flat.  ``speed_m_s``
+    [m/s] is the train speed, ``accel_m_s2`` [m/s²] the free-fall acceleration
+    of the lifted wheelset (:func:`free_fall_acceleration_m_s2`); the other
+    arguments as :class:`WheelFlat`.
+    """
+
+    def __init__(self, depth_m: float, wheel_radius_m: float, wheelset: int, n_wheelsets: int,
+                 first_contact_m: float, speed_m_s: float, accel_m_s2: float):
+        self.flat = WheelFlat(depth_m, wheel_radius_m, wheelset, n_wheelsets, first_contact_m)
+        for name, value in (("wheel_flat flight speed_m_s", speed_m_s),
+                            ("wheel_flat flight acceleration_m_s2", accel_m_s2)):
+            if not isinstance(value, (int, float)) or not math.isfinite(value) or value <= 0:
+                raise VehicleParameterError(name, value, "must be a positive finite number")
+        self.curvature = accel_m_s2 / speed_m_s ** 2     # d²z/dσ² of the free flight [1/m]
+
+    def _parts(self, rolled_m):
+        f = self.flat
+        sigma, inside = f._phase(rolled_m)
+        k = 2.0 * math.pi / f.length_m
+        geo = 0.5 * f.depth_m * (1.0 - np.cos(k * sigma))
+        dgeo = 0.5 * f.depth_m * k * np.sin(k * sigma)
+        fall = 0.5 * self.curvature * sigma ** 2
+        dfall = self.curvature * sigma
+        flying = fall < geo
+        return inside, flying, geo, dgeo, fall, dfall
+
+    def offset_m(self, rolled_m):
+        inside, flying, geo, _, fall, _ = self._parts(rolled_m)
+        return np.where(inside, np.where(flying, fall, geo), 0.0) * self.flat.mask
+
+    def slope(self, rolled_m):
+        inside, flying, _, dgeo, _, dfall = self._parts(rolled_m)
+        return np.where(inside, np.where(flying, dfall, dgeo), 0.0) * self.flat.mask
+
+
+def free_fall_acceleration_m_s2(car, load_model: str) -> float:
+    """Downward acceleration [m/s²] of a lifted wheelset of ``car``: its full static load
+    over its own mass.
+
+    The suspension keeps pushing with about the static load while the wheel
+    is in the air (two-mass oscillator: (m1 + m2)·g/m2; one mass: g).
+    """
+    if load_model == "tmo" and car.unsprung_mass_kg > 0:
+        n = WHEELSETS_PER_CAR
+        return car.total_mass_kg / n * GRAVITY_M_S2 / (car.unsprung_mass_kg / n)
+    return GRAVITY_M_S2

@@ -29,7 +29,7 @@ the linear model allows:
   least-squares reduction), scans of 19 phases within ±45 cm and 7 within
   ±5 cm refine the phase, and a secant iteration on the depth follows (the
   response is not linear in the depth).  The flat enters the linear model
-  as the wheel-centre path of :class:`~master.effects.FlatFlightPath` (free
+  as the wheel-centre path of :class:`~vehicle_fmu.wheels.FlatFlightPath` (free
   flight, then landing), since a linear contact cannot let the wheel lift.  On held-out
   passages only the phase is found (comb and scan), wheelset and depth fixed.
 * ``support_flexibility``, ``damping``, ``bridge_stiffness``, ``payload``,
@@ -285,7 +285,7 @@ def fit_track_irregularity(ctx) -> CandidateFit:
 
 # -- wheel flat --------------------------------------------------------------------------
 def _flat(ctx, depth, wheelset, phase, passage):
-    """The flat's wheel-centre path (:class:`~master.effects.FlatFlightPath`) in ``passage``."""
+    """The flat's wheel-centre path (:class:`~vehicle_fmu.wheels.FlatFlightPath`) in ``passage``."""
     train = ctx.setup.train
     n_ws = 4 * len(train.cars)
     speed = passage.speed_kmh / 3.6 * ctx.setup.speed_ratio

@@ -11,10 +11,10 @@ the confirmation says so and why.
 
 Rail profiles reach the bridge FMU as its track-effect parameters
 (:func:`bridge_fmu_parameters`: entry step, dipped joint, seeded random
-irregularity).  Not representable: an *identified* profile (the B-spline
-rail of ``track_irregularity``'s fit) and wheel flats (the car FMU feeds the
-flat's geometric shape to its contact, the diagnosis's linear model the
-wheel-centre flight path, so the two would not be the same model).
+irregularity, and the identified B-spline rail of ``track_irregularity``'s
+fit as the given-profile coefficients).  Wheel flats reach the car FMU of
+their wheelset as its wheel-flat parameters, with the flight path the
+diagnosis's linear model uses (:func:`car_fmu_parameters`).
 """
 from __future__ import annotations
 
@@ -64,8 +64,9 @@ class NotConfirmable(ValueError):
 
 def bridge_fmu_parameters(profile) -> dict:
     """Bridge FMU parameters that build ``profile`` (None: flat track), or raise NotConfirmable."""
-    from bridge_fmu.irregularities import EntryStep, RailJoint, RandomIrregularity
+    from bridge_fmu.irregularities import BSplineProfile, EntryStep, RailJoint, RandomIrregularity
     from bridge_fmu.track import CompositeProfile, FlatProfile
+    from bridge_fmu.variables import PROFILE_COEFFICIENTS
     if profile is None or isinstance(profile, FlatProfile):
         return {}
     parts = profile.parts if isinstance(profile, CompositeProfile) else (profile,)
@@ -81,14 +82,19 @@ def bridge_fmu_parameters(profile) -> dict:
         elif isinstance(part, RailJoint):
             out.update(rail_joint_x_m=part.x_m, rail_joint_depth_m=part.depth_m,
                        rail_joint_length_m=part.length_m)
+        elif isinstance(part, BSplineProfile) and part.coefficients_m.size <= PROFILE_COEFFICIENTS:
+            c = part.coefficients_m
+            out.update(track_profile_n=int(c.size), track_profile_x0_m=part.x0_m,
+                       track_profile_spacing_m=part.spacing_m)
+            out.update({f"track_profile_coefficient[{k}]": float(v) for k, v in enumerate(c, 1)})
         elif isinstance(part, RandomIrregularity) and _fmu_default_spectrum(part):
             out.update(track_irregularity_rms_m=part.rms_m, track_irregularity_seed=part.seed,
                        track_irregularity_x_start_m=part.x_start_m,
                        track_irregularity_x_end_m=part.x_end_m)
         else:
-            what = " (an identified profile)" if kind == "BSplineProfile" else ""
             raise NotConfirmable(f"the bridge FMU has no parameters for this {kind} rail "
-                                 f"profile{what}")
+                                 f"profile (at most {PROFILE_COEFFICIENTS} B-spline "
+                                 "coefficients, an entry step at x = 0)")
     return out
 
 
@@ -101,13 +107,35 @@ def _fmu_default_spectrum(part) -> bool:
         and len(ref.omega) == len(part.omega)
 
 
-def fmu_parameters(setup) -> dict:
-    """Per-component FMU parameters for ``setup`` beyond its scenario, or raise NotConfirmable."""
-    if setup.wheel_flat is not None:
-        raise NotConfirmable("the car FMUs feed a flat's geometric shape to the contact, the "
-                             "diagnosis's linear model its flight path: not the same model")
+def car_fmu_parameters(wheel_flat: dict, passage_index: int) -> dict:
+    """Car FMU parameters of a model setup's wheel flat in passage ``passage_index`` (0-based).
+
+    The setup numbers wheelsets over the train (0-based, leading first); the
+    FMUs per car (``car1`` …, wheelsets 1..4).  The phase may differ per passage.
+    """
+    from vehicle_fmu.cars import WHEELSETS_PER_CAR
+    from ..ssp import car_name
+    wheelset = int(wheel_flat.get("wheelset", 0))
+    phase = wheel_flat.get("phase_m", 0.0)
+    if np.ndim(phase):
+        phase = np.asarray(phase, dtype=float)[passage_index]
+    car = car_name(wheelset // WHEELSETS_PER_CAR + 1)
+    return {car: {"wheel_flat_depth_m": float(wheel_flat["depth_m"]),
+                  "wheel_flat_wheelset": wheelset % WHEELSETS_PER_CAR + 1,
+                  "wheel_flat_phase_m": float(phase),
+                  "wheel_flat_flight_path": wheel_flat.get("path", "geometric") == "flight"}}
+
+
+def fmu_parameters(setup, passage_index: int = 0) -> dict:
+    """Per-component FMU parameters for ``setup`` beyond its scenario in passage
+    ``passage_index`` (0-based), or raise NotConfirmable."""
     bridge = bridge_fmu_parameters(setup.profile)
-    return {"bridge": bridge} if bridge else {}
+    out = {"bridge": bridge} if bridge else {}
+    if setup.wheel_flat is not None:
+        if setup.model == "mf":
+            raise NotConfirmable("a moving-force car FMU has no wheel flat")
+        out.update(car_fmu_parameters(setup.wheel_flat, passage_index))
+    return out
 
 
 def _cosim_task(ctx, item):
@@ -115,7 +143,7 @@ def _cosim_task(ctx, item):
     run_cosim, why = _cosim()
     p = ctx.passages[index]
     res = run_cosim(scenario_for(setup, p), coupling=coupling, progress=False,
-                    fmu_dir=fmu_dir, fmu_parameters=fmu_parameters(setup))
+                    fmu_dir=fmu_dir, fmu_parameters=fmu_parameters(setup, p.index))
     return model_on_grid(res.time_s, res.displacement_m, res.acceleration_m_s2, p.n,
                          p.time_step_s, setup.lowpass_hz, setup.acceleration_gain)
 
