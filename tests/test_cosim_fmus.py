@@ -155,11 +155,16 @@ def test_unknown_fmu_parameter_is_refused_by_name(built_fmus):
                   fmu_parameters={"car9": {"payload_mass_kg": 0.0}})
 
 
-def test_wheel_flat_flight_path_reaches_the_car_fmu(built_fmus):
-    """A flat on the second wheelset, as the diagnosis's linear model sees it (flight path)."""
+@pytest.mark.parametrize("composition, payload_kg", [("R", 0.0), ("S", 6000.0)])
+def test_wheel_flat_flight_path_reaches_the_car_fmu(built_fmus, composition, payload_kg):
+    """A flat on the second wheelset, as the diagnosis's linear model sees it (flight path),
+    on a trailer and on a (heavier) motor car with payload (carried into the car FMU's
+    parameters by the SSP): the flat's free fall depends on the car's whole mass."""
     from master.diagnosis.confirm import car_fmu_parameters
+    from master.effects import with_payload
     from vehicle_fmu.wheels import FlatFlightPath, free_fall_acceleration_m_s2
-    sc = short()
+    sc = short(composition=composition)
+    sc = replace(sc, train=with_payload(sc.train, payload_kg))
     car = sc.train.cars[0]
     flat = dict(depth_m=5e-4, wheelset=1, phase_m=0.3, path="flight")
     path = FlatFlightPath(5e-4, car.wheel_radius_m, 1, 4, 0.3, sc.speed_m_s,

@@ -229,6 +229,8 @@ class VehicleSlave(Fmi2Slave):
         """Validate the parameters and (re)build the models when they changed."""
         p = self._par
         exposed = {f: p[f] for f in MODEL_CAR_FIELDS[self.load_model]}
+        if "body_mass_kg" not in exposed:   # two-mass model: the car is M = M1 + M2
+            exposed["body_mass_kg"] = p["sprung_mass_kg"] + p["unsprung_mass_kg"]
         car = replace(en57_car(DEFAULT_CAR), letter=self.instance_name,
                       **exposed).with_payload(p["payload_mass_kg"])
         beta, gamma = p.get("newmark_beta", 0.25), p.get("newmark_gamma", 0.5)
