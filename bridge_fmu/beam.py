@@ -82,16 +82,20 @@ class BeamMesh:
         l = self.element_length_m
         on_span = (x >= 0.0) & (x <= self.span_m)
         s = x / l
-        e = np.clip(np.floor(s).astype(np.intp), 0, self.n_elements - 1)
-        xi = np.clip(s - e, 0.0, 1.0)
-        powers = xi[:, None] ** _POWERS          # (k, 4): 1, ξ, ξ², ξ³
+        # ufuncs rather than np.clip: this runs once per coupling step (FMU hot path)
+        e = np.minimum(np.maximum(np.floor(s), 0.0), self.n_elements - 1.0)
+        xi = np.minimum(np.maximum(s - e, 0.0), 1.0)
+        powers = np.empty((x.size, 4))          # (k, 4): 1, ξ, ξ², ξ³
+        powers[:, 0] = 1.0
+        powers[:, 1] = xi
+        np.multiply(xi, xi, out=powers[:, 2])
+        np.multiply(powers[:, 2], xi, out=powers[:, 3])
         n_c, dn_c = _hermite_coefficients(l)
-        dofs = self.free_index[2 * e[:, None] + _LOCAL]
+        dofs = self.free_index[2 * e.astype(np.intp)[:, None] + _LOCAL]
         keep = (dofs >= 0) & on_span[:, None]
         return np.where(dofs >= 0, dofs, 0), (powers @ n_c) * keep, (powers @ dn_c) * keep, on_span
 
 
-_POWERS = np.arange(4.0)
 _LOCAL = np.arange(4)
 
 

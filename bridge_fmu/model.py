@@ -115,7 +115,13 @@ class BridgeState:
 class ContactPoints:
     """Contact positions x [m] with their reduced DOFs (k, 4), Hermite weights n
     (k, 4) and x-derivatives dn [1/m] (zero off the span), rail profile r_m [m]
-    and its slope [-]."""
+    and its slope [-].
+
+    ``weights`` holds the same weights as dense rows over the reduced DOFs,
+    (2k, n_dofs): N(x_i) in row i and N'(x_i) in row k + i, so that loads and
+    rail responses are single matrix products; ``load_map`` is the transpose
+    of its first half, (n_dofs, k), contiguous.
+    """
 
     x: np.ndarray
     dofs: np.ndarray
@@ -123,6 +129,8 @@ class ContactPoints:
     dn: np.ndarray
     r_m: np.ndarray
     slope: np.ndarray
+    weights: np.ndarray
+    load_map: np.ndarray
 
 
 @dataclass(frozen=True)
@@ -174,6 +182,9 @@ class BridgeModel:
         self._sensor = (dofs[0], n[0])
         self._points: ContactPoints | None = None
         self._reuse_sq = 0.0  # squared position change [m²] up to which _points is reused
+        # History part of the step from the last state stepped from (see step()).
+        self._history_of: BridgeState | None = None
+        self._history: tuple[np.ndarray, np.ndarray] | None = None
         self._n_dofs = self.mesh.n_dofs
         # Newmark in matrix form on the rows (u, v, a) of a state: the history part
         # of the right-hand side is M·(c_M·uva) + K·(c_K·uva), and the new state is
@@ -221,6 +232,14 @@ class BridgeModel:
         return self._vel_coef @ state.uva if state.uva.ndim == 2 else \
             np.tensordot(self._vel_coef, state.uva, axes=1)
 
+    @staticmethod
+    def _check_deflection(u_new: np.ndarray, time_s: float) -> None:
+        """Raise BridgeDivergedError if ``u_new`` [m] is not finite or beyond any physical deflection."""
+        if not float(np.vdot(u_new, u_new)) <= DIVERGENCE_LIMIT_M ** 2:   # also catches NaN
+            peak = float(np.max(np.abs(u_new), initial=0.0))
+            if not math.isfinite(peak) or peak > DIVERGENCE_LIMIT_M:
+                raise BridgeDivergedError(time_s, "max |u| [m]", peak)
+
     def complete_step(self, state: BridgeState, u_new: np.ndarray,
                       time_s: float = math.nan) -> BridgeState:
         """Velocity and acceleration at t + h from the new displacement.
@@ -229,11 +248,7 @@ class BridgeModel:
         physical deflection (``time_s`` labels the error).
         """
         u_new = np.asarray(u_new, dtype=float)
-        sum_sq = float(np.vdot(u_new, u_new))
-        if not sum_sq <= DIVERGENCE_LIMIT_M ** 2:   # also catches NaN
-            peak = float(np.max(np.abs(u_new), initial=0.0))
-            if not math.isfinite(peak) or peak > DIVERGENCE_LIMIT_M:
-                raise BridgeDivergedError(time_s, "max |u| [m]", peak)
+        self._check_deflection(u_new, time_s)
         if state.uva.ndim == 2:
             uva = self._P_old @ state.uva
             uva += self._p_new[:, None] * u_new
@@ -258,8 +273,14 @@ class BridgeModel:
             if float(np.vdot(d, d)) <= self._reuse_sq:
                 return cached
         dofs, n, dn, _ = self.mesh.interpolation(x)
+        k, n_dofs = x.size, self.n_dofs
+        # Dense rows; constrained DOFs carry zero weight at index 0, hence the summation.
+        flat = (np.arange(2 * k)[:, None] * n_dofs + np.concatenate([dofs, dofs])).ravel()
+        weights = np.bincount(flat, np.concatenate([n, dn]).ravel(),
+                              minlength=2 * k * n_dofs).reshape(2 * k, n_dofs)
         points = ContactPoints(x.copy(), dofs, n, dn, np.asarray(self.profile.elevation_m(x), float),
-                               np.asarray(self.profile.slope(x), float))
+                               np.asarray(self.profile.slope(x), float), weights,
+                               np.ascontiguousarray(weights[:k].T))
         self._points = points
         end_margin = float(np.min(np.minimum(np.abs(x), np.abs(x - self.mesh.span_m)), initial=np.inf))
         self._reuse_sq = min(POSITION_REUSE_M, 0.5 * end_margin) ** 2
@@ -270,9 +291,7 @@ class BridgeModel:
 
         Forces off the span (approach, exit) do not load the beam.
         """
-        p = self.contact_points(x_m)
-        return np.bincount(p.dofs.ravel(), (p.n * np.asarray(force_N, dtype=float)[:, None]).ravel(),
-                           minlength=self.n_dofs)
+        return self.contact_points(x_m).load_map @ np.asarray(force_N, dtype=float)
 
     def step(self, state: BridgeState, x_m: np.ndarray, force_N: np.ndarray,
              time_s: float = math.nan) -> BridgeState:
@@ -287,8 +306,18 @@ class BridgeModel:
         if not math.isfinite(float(np.vdot(x, x)) + float(np.vdot(F, F))):
             _check_finite("contact position x [m]", x)
             _check_finite("contact force F [N]", F)
-        u_new = self.solve(self.history_rhs(state) + self.load_vector(x, F))
-        return self.complete_step(state, u_new, time_s)
+        # An implicit coupling repeats a step from the same (restored) state with new
+        # forces: the history part of the right-hand side and of the new state is
+        # computed once per state.  States are immutable, so identity is enough.
+        if state is not self._history_of:
+            self._history = (self.history_rhs(state), self._P_old @ state.uva)
+            self._history_of = state
+        rhs, old_part = self._history
+        u_new = self.solve(rhs + self.load_vector(x, F))
+        self._check_deflection(u_new, time_s)
+        uva = old_part + self._p_new[:, None] * u_new
+        uva.flags.writeable = False
+        return BridgeState.from_rows(uva)
 
     def rail_response(self, state: BridgeState, x_m: np.ndarray,
                       speed_m_s: np.ndarray | float) -> RailResponse:
@@ -298,7 +327,11 @@ class BridgeModel:
         span the ground is rigid and only the profile remains.
         """
         p = self.contact_points(x_m)
-        return self.rail_response_interpolated(state, p.dofs, p.n, p.dn, p.r_m, p.slope, speed_m_s)
+        k = p.x.size
+        at = p.weights @ state.uva[:2].T      # (2k, 2): N·u, N·u̇ over N'·u, N'·u̇
+        w = at[:k, 0] + p.r_m
+        v = at[:k, 1] + np.asarray(speed_m_s, dtype=float) * (at[k:, 0] + p.slope)
+        return RailResponse(w, v)
 
     @staticmethod
     def rail_response_interpolated(state: BridgeState, dofs, n, dn, r_m, slope, speed_m_s

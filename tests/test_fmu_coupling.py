@@ -98,7 +98,9 @@ def test_converged_implicit_coupling_reproduces_the_monolithic_solution(built_fm
             new = bridge.get(*rail_names)
             change = np.max(np.abs(np.subtract(new, rail)))
             rail = new
-            if change <= 1e-14 * max(np.max(np.abs(new)), 1e-12):
+            # Round-off limit: the iteration may end in a cycle of contact forces one
+            # ulp apart (a change of ~3e-14 relative), not at an exact fixed point.
+            if change <= 1e-12 * max(np.max(np.abs(new)), 1e-12):
                 break
             bridge.slave.setFMUstate(saved[0])
             vehicle.slave.setFMUstate(saved[1])
