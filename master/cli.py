@@ -64,7 +64,7 @@ def _cmd_run(args) -> int:
                                    rel_tol=args.rel_tol, abs_tol=args.abs_tol,
                                    max_iterations=args.max_iterations,
                                    extrapolation=args.extrapolation, fmu_dir=args.fmu_dir,
-                                   record_vehicles=True)
+                                   record_vehicles=True, **_pass_options(args))
     try:
         result = runner()
     except SimulationError as exc:
@@ -82,13 +82,25 @@ def _cmd_run(args) -> int:
     return 0
 
 
+def _pass_options(args) -> dict:
+    """Algorithm options of the ``run`` flags; --repeat-unchanged needs an implicit coupling."""
+    if not args.repeat_unchanged:
+        return {}
+    from .coupling import ALGORITHMS, ImplicitCoupling
+    if not issubclass(ALGORITHMS[args.coupling], ImplicitCoupling):
+        raise ValueError(f"--repeat-unchanged applies to implicit couplings, not to "
+                         f"--coupling {args.coupling}")
+    return {"skip_unchanged": False}
+
+
 def _cmd_run_ssp(args) -> int:
     """``run --ssp FILE``: co-simulate an SSP package or SSD as it stands."""
     from .cosim import run_ssp
     try:
         result = run_ssp(args.ssp, coupling=args.coupling, step_s=args.time_step_s,
                          rel_tol=args.rel_tol, abs_tol=args.abs_tol,
-                         max_iterations=args.max_iterations, extrapolation=args.extrapolation)
+                         max_iterations=args.max_iterations, extrapolation=args.extrapolation,
+                         **_pass_options(args))
     except SimulationError as exc:
         if exc.partial is not None and args.output is not None:
             print(f"partial record written to {exc.partial.write_csv(args.output)}",
@@ -145,6 +157,10 @@ def create_parser() -> argparse.ArgumentParser:
     run.add_argument("--extrapolation", choices=("zoh", "linear", "quadratic"), default=None,
                      help="input predictor (default: zoh for explicit, linear for implicit "
                           "couplings)")
+    run.add_argument("--repeat-unchanged", action="store_true",
+                     help="implicit couplings: step every component in every pass, also when "
+                          "its inputs did not change (for FMUs whose doStep is not a function "
+                          "of their state and inputs)")
     run.add_argument("--fmu-dir", type=Path, default=None,
                      help="folder of the built FMUs for --solver cosim (default: fmus/)")
     run.add_argument("--ssp", type=Path, default=None,

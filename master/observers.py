@@ -124,6 +124,8 @@ class CouplingStatistics(Observer):
         self.residuals: list[float] = []
         self.jacobians = 0
         self.perturbed_steps = 0
+        self.component_steps = 0
+        self.unchanged_steps = 0
         self.worst_by_quantity: dict[str, float] = {}
 
     def step_complete(self, system, report, values):
@@ -131,6 +133,8 @@ class CouplingStatistics(Observer):
         self.residuals.append(report.residual)
         self.jacobians += report.jacobian_evaluations
         self.perturbed_steps += report.perturbed_steps
+        self.component_steps += report.component_steps
+        self.unchanged_steps += report.unchanged_steps
         for q, r in report.residuals.items():
             if math.isfinite(r) or q not in self.worst_by_quantity:
                 self.worst_by_quantity[q] = max(self.worst_by_quantity.get(q, 0.0), r)
@@ -154,6 +158,10 @@ class CouplingStatistics(Observer):
         if self.worst_by_quantity:
             per = ", ".join(f"{q} {r:.3e}" for q, r in sorted(self.worst_by_quantity.items()))
             lines.append(f"  worst per quantity: {per}")
+        if self.unchanged_steps:
+            total = self.component_steps + self.unchanged_steps
+            lines.append(f"  component steps {self.component_steps} of {total}: "
+                         f"{self.unchanged_steps} not repeated (inputs unchanged)")
         if self.jacobians:
             lines.append(f"  Jacobian evaluations {self.jacobians} ({self.perturbed_steps} "
                          "perturbed component steps)")
@@ -166,4 +174,5 @@ class CouplingStatistics(Observer):
         return {"time_windows": int(it.size), "iterations_total": int(it.sum()) if it.size else 0,
                 "iterations_mean": float(it.mean()) if it.size else math.nan,
                 "iterations_max": int(it.max()) if it.size else 0,
-                "jacobian_evaluations": self.jacobians, "perturbed_steps": self.perturbed_steps}
+                "jacobian_evaluations": self.jacobians, "perturbed_steps": self.perturbed_steps,
+                "component_steps": self.component_steps, "unchanged_steps": self.unchanged_steps}

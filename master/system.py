@@ -22,7 +22,7 @@ import math
 import re
 import shutil
 import tempfile
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -60,6 +60,13 @@ class Link:
     def describe(self, names) -> str:
         return (f"{names[self.source]}.{self.source_variable} -> "
                 f"{names[self.target]}.{self.target_variable}")
+
+
+def as_slots(indices: np.ndarray):
+    """A slice for an ascending run of consecutive indices (a view, no gather), else the indices."""
+    if indices.size and np.array_equal(indices, np.arange(indices[0], indices[0] + indices.size)):
+        return slice(int(indices[0]), int(indices[0]) + indices.size)
+    return indices
 
 
 class FmuFactory:
@@ -198,7 +205,11 @@ class System:
                             "is declared but no connection feeds it (missing connection)")
         if not links:
             raise SystemDescriptionError(d.source or d.name, "connections", "are empty")
-        return links
+        # Numbered by target in serial order, then by source: each component's inputs,
+        # and usually its outputs, are then contiguous slots (slices, not gathers).
+        pos = {k: i for i, k in enumerate(self.order)}
+        links.sort(key=lambda l: (pos[l.target], pos[l.source], l.index))
+        return [replace(l, index=i) for i, l in enumerate(links)]
 
     def _make_ports(self) -> None:
         n = len(self.components)
@@ -214,9 +225,13 @@ class System:
             idx = [l.index for l in self.links if l.source == k]
             names = list(dict.fromkeys(self.links[i].source_variable for i in idx))
             self.out_links.append(np.array(idx, dtype=np.intp))
-            self._out_pos.append(np.array([names.index(self.links[i].source_variable) for i in idx],
-                                          dtype=np.intp))
+            out_pos = np.array([names.index(self.links[i].source_variable) for i in idx],
+                               dtype=np.intp)
+            identity = out_pos.size == len(names) and np.array_equal(out_pos, np.arange(len(names)))
+            self._out_pos.append(None if identity else out_pos)   # None: port order = slot order
             self._out_ports.append(self.components[k].real_port(names))
+        self.in_slots = [as_slots(i) for i in self.in_links]
+        self.out_slots = [as_slots(i) for i in self.out_links]
         self.quantities = list(dict.fromkeys(l.quantity for l in self.links))
         self.link_quantity = np.array([self.quantities.index(l.quantity) for l in self.links],
                                       dtype=np.intp)
@@ -286,13 +301,12 @@ class System:
 
     def write_inputs(self, k: int, values: np.ndarray) -> None:
         """Set component k's connected inputs from the link vector ``values``."""
-        idx = self.in_links[k]
-        if idx.size == 0:
+        vals = values[self.in_slots[k]]
+        if vals.size == 0:
             return
-        vals = values[idx]
         if not math.isfinite(float(np.vdot(vals, vals))) and not np.isfinite(vals).all():
             bad = int(np.flatnonzero(~np.isfinite(vals))[0])
-            link = self.links[idx[bad]]
+            link = self.links[self.in_links[k][bad]]
             raise InterfaceValueError(self.names[k], link.target_variable, self.time_s,
                                       float(vals[bad]),
                                       f"{self.names[link.source]}.{link.source_variable}")
@@ -300,10 +314,11 @@ class System:
 
     def read_outputs(self, k: int, values: np.ndarray) -> None:
         """Read component k's connected outputs into ``values`` (its out-link slots)."""
-        idx = self.out_links[k]
-        if idx.size == 0:
+        if self.out_links[k].size == 0:
             return
-        values[idx] = self._out_ports[k].get()[self._out_pos[k]]
+        out = self._out_ports[k].get()
+        pos = self._out_pos[k]
+        values[self.out_slots[k]] = out if pos is None else out[pos]
 
     def step(self, k: int, time_s: float, step_s: float) -> None:
         self.components[k].do_step(time_s, step_s)

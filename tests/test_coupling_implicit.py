@@ -108,3 +108,21 @@ def test_looser_tolerance_converges_faster():
     tight = cosim(sc, "aitken", rel_tol=1e-10)["coupling_iterations"][1:].sum()
     loose = cosim(sc, "aitken", rel_tol=1e-5)["coupling_iterations"][1:].sum()
     assert loose < tight
+
+
+@pytest.mark.parametrize("coupling", ["iqn-ils", "newton"])
+def test_components_with_unchanged_inputs_are_not_stepped_again(coupling):
+    # Two cars on the 10 m span: one of them is off the span for most of the passage,
+    # and its inputs (rigid ground) do not change between passes.
+    sc = short_scenario(bridge="Radunia", composition="RS", model="tmo", free_vibration_s=0.1,
+                        approach_m=0.5)
+    skipped = cosim(sc, coupling, rel_tol=1e-10, abs_tol=1e-12)
+    full = cosim(sc, coupling, rel_tol=1e-10, abs_tol=1e-12, skip_unchanged=False)
+    stats, stats_full = (r.metadata["coupling_statistics"] for r in (skipped, full))
+    assert stats["unchanged_steps"] > 0.2 * stats["component_steps"]
+    assert stats_full["unchanged_steps"] == 0
+    # the same steps of the same FMUs from the same states: bit for bit the same passage
+    assert stats["iterations_total"] == stats_full["iterations_total"]
+    for col in full.columns:
+        np.testing.assert_array_equal(skipped[col], full[col], err_msg=col)
+    assert stats["component_steps"] + stats["unchanged_steps"] == stats_full["component_steps"]

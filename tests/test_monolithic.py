@@ -498,6 +498,8 @@ def test_missing_scenario_file_is_a_named_error(tmp_path):
     (["run", "--bridge", "KO30", "--train", "RSSR", "--speed-kmh", "26", "--model", "tmo",
       "--time-step", "0.5"], "time_step_s = 0.5"),
     (["run", "--bridge", "KO30", "--train", "RSSR", "--model", "tmo"], "--speed-kmh"),
+    (["run", "--bridge", "KO30", "--train", "R", "--speed-kmh", "26", "--model", "mf",
+      "--solver", "cosim", "--coupling", "jacobi", "--repeat-unchanged"], "implicit couplings"),
 ])
 def test_cli_reports_bad_input_and_returns_2(argv, needle, capsys):
     assert cli.main(argv) == 2

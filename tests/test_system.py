@@ -37,6 +37,29 @@ def test_links_quantities_and_back_links():
         assert quantity_of("contact[12].F") == "contact[].F"
 
 
+def test_links_are_numbered_so_that_ports_are_slices():
+    system, _ = build(mock_description(SC))
+    with system:
+        for k, name in enumerate(system.names):
+            for slots, links, target in ((system.in_slots[k], system.in_links[k], True),
+                                         (system.out_slots[k], system.out_links[k], False)):
+                assert isinstance(slots, slice), (name, links)
+                assert list(range(slots.start, slots.stop)) == links.tolist()
+                for i in links:   # every slot still names its own connection
+                    link = system.links[i]
+                    assert link.index == i and (link.target if target else link.source) == k
+        bridge = system.index_of("bridge")
+        assert system.in_links[bridge].tolist() == sorted(system.back_links().tolist())
+
+
+def test_as_slots_keeps_scattered_indices():
+    import numpy as np
+    from master.system import as_slots
+    assert as_slots(np.array([3, 4, 5])) == slice(3, 6)
+    assert as_slots(np.array([3, 5, 4])).tolist() == [3, 5, 4]
+    assert as_slots(np.array([], dtype=int)).size == 0
+
+
 def test_unknown_connector_is_an_extra_connection():
     desc = mock_description(SC)
     bad = list(desc.connections) + [ConnectionSpec("car1", "contact[9].F", "bridge",

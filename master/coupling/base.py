@@ -29,6 +29,7 @@ from typing import ClassVar
 import numpy as np
 
 from ..cosim_errors import ConvergenceError
+from ..system import as_slots
 
 log = logging.getLogger(__name__)
 
@@ -43,7 +44,9 @@ class StepReport:
     quantities at acceptance (implicit) or the interface defect between the
     predicted and the produced values (explicit); ``residuals`` lists it per
     quantity.  ``perturbed_steps`` counts extra component steps spent on
-    Jacobians (Newton coupling).
+    Jacobians (Newton coupling).  ``component_steps`` counts the doSteps of
+    the passes, ``unchanged_steps`` the component steps of later passes that
+    were not repeated because the component's inputs had not changed.
     """
 
     step: int
@@ -54,6 +57,8 @@ class StepReport:
     residuals: dict[str, float] = field(default_factory=dict)
     jacobian_evaluations: int = 0
     perturbed_steps: int = 0
+    component_steps: int = 0
+    unchanged_steps: int = 0
 
 
 def parse_extrapolation(value) -> int:
@@ -240,13 +245,24 @@ class ImplicitCoupling(CouplingAlgorithm):
         Passes allowed per step; more is a :class:`ConvergenceError`.
     extrapolation : str or int
         Predictor of the first iterate from past steps (default linear).
+    skip_unchanged : bool
+        In a later pass, leave a component as it is, with its outputs, when
+        its inputs are bit for bit those of its previous step in this window
+        (default True).  A restored FMU given the same inputs computes the
+        same step, so this changes no result; it saves the rollback and step
+        of every car whose wheelsets are all off the span.  Turn it off for
+        an FMU whose doStep is not a function of its state and inputs.
     """
 
     implicit = True
 
     def __init__(self, rel_tol: float = 1e-10, abs_tol: float = 1e-12,
-                 max_iterations: int = 50, extrapolation="linear"):
+                 max_iterations: int = 50, extrapolation="linear",
+                 skip_unchanged: bool = True):
         super().__init__()
+        if not isinstance(skip_unchanged, bool):
+            raise ValueError(f"skip_unchanged = {skip_unchanged!r} must be True or False")
+        self.skip_unchanged = skip_unchanged
         if isinstance(max_iterations, bool) or not isinstance(max_iterations, int) \
                 or max_iterations < 1:
             raise ValueError(f"max_iterations = {max_iterations!r} must be a positive integer")
@@ -262,12 +278,29 @@ class ImplicitCoupling(CouplingAlgorithm):
         self.back = system.back_links()
         if self.back.size == 0:
             raise ValueError("the serial order has no back links: nothing to iterate on")
+        self._back_slots = as_slots(self.back)
         q = system.link_quantity[self.back]
         self._measure = ConvergenceMeasure(self.rel_tol, self.abs_tol, q, system.quantities)
         self.scaling = Scaling(q)
         n = system.n_links
         self._u_in = np.zeros(n)    # value each link had when its target consumed it
         self._u_out = np.zeros(n)   # value its source produced
+        self._begin_passes()
+
+    def _begin_passes(self) -> None:
+        """Every component at its saved state, with nothing stepped in this window."""
+        n = len(self.system.components)
+        self._consumed: list[bytes | None] = [None] * n   # inputs of k's latest step (bytes)
+        self._outputs: list[np.ndarray | None] = [None] * n   # k's outputs of that step
+        self._moved = [False] * n   # stepped since the saved state: restore before a new step
+        self._component_steps = 0
+        self._unchanged_steps = 0
+
+    def forget_steps(self, ks) -> None:
+        """Components ``ks`` were stepped outside the passes (perturbed): restore before reuse."""
+        for k in ks:
+            self._consumed[k] = None
+            self._moved[k] = True
 
     def describe(self) -> str:
         return (f"{self.name} (rel_tol {self.rel_tol:g}, abs_tol {self.abs_tol:g}, "
@@ -278,33 +311,48 @@ class ImplicitCoupling(CouplingAlgorithm):
         """Step every component in order with back-link values ``x``; returns H(x).
 
         Afterwards ``_u_in`` holds the inputs each component consumed and
-        ``_u_out`` every produced output (the link vector at t + h).
+        ``_u_out`` every produced output (the link vector at t + h).  A
+        component already stepped in this window is restored to the saved
+        state first, unless its inputs are unchanged (``skip_unchanged``).
         """
         s = self.system
         u = self._u_out
         u[:] = self.values
-        u[self.back] = x
+        u[self._back_slots] = x
         u_in = self._u_in
+        skip = self.skip_unchanged
         for k in s.order:
-            idx = s.in_links[k]
-            u_in[idx] = u[idx]
+            idx = s.in_slots[k]
+            inputs = u[idx]
+            key = inputs.tobytes()
+            if skip and key == self._consumed[k]:
+                u[s.out_slots[k]] = self._outputs[k]
+                self._unchanged_steps += 1
+                continue
+            if self._moved[k]:
+                s.restore_state((k,))
+            u_in[idx] = inputs
+            self._consumed[k] = None
+            self._moved[k] = True
             s.write_inputs(k, u)
             s.step(k, t, h)
             s.read_outputs(k, u)
-        return u[self.back].copy()
+            self._component_steps += 1
+            self._consumed[k] = key
+            self._outputs[k] = u[s.out_slots[k]].copy()
+        return u[self._back_slots].copy()
 
     def do_step(self, n: int, h: float) -> StepReport:
         s = self.system
         t = self.time_of(n, h)
         s.time_s = t
         s.save_state()
+        self._begin_passes()
         x = self._history.extrapolate(self.order)[self.back]
         self.scaling.update(x)
         self.begin_window()
         worst_name, worst = "", math.inf
         for it in range(1, self.max_iterations + 1):
-            if it > 1:
-                s.restore_state()
             xt = self.serial_pass(x, t, h)
             converged, worst_name, worst, per = self._measure.evaluate(xt, x)
             if converged:
@@ -317,7 +365,9 @@ class ImplicitCoupling(CouplingAlgorithm):
                                self.rel_tol)
 
     def report(self, n, t, iterations, worst, per) -> StepReport:
-        return StepReport(n, t, iterations, worst, True, per)
+        return StepReport(n, t, iterations, worst, True, per,
+                          component_steps=self._component_steps,
+                          unchanged_steps=self._unchanged_steps)
 
     # -- hooks ------------------------------------------------------------------------
     def begin_window(self) -> None:

@@ -141,9 +141,11 @@ class IqnIlsCoupling(ImplicitCoupling):
         self.max_used_iterations = max_used_iterations
         self.filter = filter
         self.filter_limit = float(filter_limit)
-        # Columns, newest first: (Δr, Δx̃); window_cols[0] counts the current step's.
-        self._V: deque[np.ndarray] = deque()
-        self._W: deque[np.ndarray] = deque()
+        # Columns, newest first, in the first _n columns of (unknowns, limit) Fortran
+        # buffers (LAPACK's layout): V holds Δr, W holds Δx̃.  _window_cols[0] counts
+        # the current step's columns, the next entries those of earlier steps.
+        self._V = self._W = self._Vs = None
+        self._n = 0
         self._window_cols: deque[int] = deque()
         self._prev = None
         self.filtered_columns = 0
@@ -154,14 +156,16 @@ class IqnIlsCoupling(ImplicitCoupling):
 
     def setup(self, system) -> None:
         super().setup(system)
-        self._V.clear()
-        self._W.clear()
+        m = self.back.size
+        limit = min(self.max_used_iterations, m)
+        self._V, self._W, self._Vs = (np.zeros((m, limit), order="F") for _ in range(3))
+        self._n = 0
         self._window_cols.clear()
         self._prev = None
 
     @property
     def columns(self) -> int:
-        return len(self._V)
+        return self._n
 
     def begin_window(self) -> None:
         self._window_cols.appendleft(0)
@@ -171,19 +175,20 @@ class IqnIlsCoupling(ImplicitCoupling):
         r = xt - x
         if self._prev is not None:
             r_prev, xt_prev = self._prev
-            dr, dxt = r - r_prev, xt - xt_prev
+            dr = r - r_prev
             if np.any(dr != 0):
-                limit = min(self.max_used_iterations, len(x))
-                if len(self._V) >= limit:
+                if self._n >= self._V.shape[1]:
                     self._drop_oldest()
-                self._V.appendleft(dr)
-                self._W.appendleft(dxt)
+                n = self._n
+                for buf, col in ((self._V, dr), (self._W, xt - xt_prev)):
+                    buf[:, 1:n + 1] = buf[:, :n]      # numpy copies overlapping slices safely
+                    buf[:, 0] = col
+                self._n = n + 1
                 self._window_cols[0] += 1
         self._prev = (r, xt.copy())
 
     def _drop_oldest(self) -> None:
-        self._V.pop()
-        self._W.pop()
+        self._n -= 1
         for i in range(len(self._window_cols) - 1, -1, -1):
             if self._window_cols[i] > 0:
                 self._window_cols[i] -= 1
@@ -194,35 +199,40 @@ class IqnIlsCoupling(ImplicitCoupling):
     def next_iterate(self, x, xt, iteration, t, h):
         self._add_column(x, xt)
         r = xt - x
-        if not self._V:
+        n = self._n
+        if n == 0:
             return x + self.initial_relaxation * r
         w = self.scaling.weights
-        V = np.array(self._V).T * w[:, None]
+        V = self._Vs[:, :n]
+        np.multiply(self._V[:, :n], w[:, None], out=V)
         keep, qr = _FILTER_FUNCTIONS[self.filter](V, self.filter_limit)
-        if len(keep) < V.shape[1]:
-            self._remove_columns(sorted(set(range(V.shape[1])) - set(keep)))
+        if len(keep) < n:
+            self._keep_columns(keep)
         if not keep:
             return x + self.initial_relaxation * r
         alpha = qr.lstsq(-(w * r))
-        W = np.array(self._W).T
-        update = xt + W @ alpha
+        update = xt + self._W[:, :len(keep)] @ alpha
         if self.reused_time_windows == 0 and iteration == 1:
             while len(self._window_cols) > 1:
                 self._pop_window()
         return update
 
-    def _remove_columns(self, indices) -> None:
-        """Drop columns by index (0 = newest), keeping the per-window counts right."""
-        self.filtered_columns += len(indices)
-        V, W = list(self._V), list(self._W)
-        # owner window of each column
-        owners = []
+    def _keep_columns(self, keep: list[int]) -> None:
+        """Keep only columns ``keep`` (ascending, 0 = newest); the per-window counts follow."""
+        kept = set(keep)
+        counts = list(self._window_cols)
+        j = 0
         for wi, count in enumerate(self._window_cols):
-            owners += [wi] * count
-        for j in sorted(indices, reverse=True):
-            del V[j], W[j]
-            self._window_cols[owners[j]] -= 1
-        self._V, self._W = deque(V), deque(W)
+            for _ in range(count):
+                if j not in kept:
+                    counts[wi] -= 1
+                j += 1
+        self._window_cols = deque(counts)
+        self.filtered_columns += self._n - len(keep)
+        idx = np.array(keep, dtype=np.intp)
+        for buf in (self._V, self._W):
+            buf[:, :idx.size] = buf[:, idx]
+        self._n = idx.size
 
     def end_window(self, x, xt, iterations) -> None:
         if iterations > 1:
@@ -236,7 +246,4 @@ class IqnIlsCoupling(ImplicitCoupling):
             self._pop_window()
 
     def _pop_window(self) -> None:
-        count = self._window_cols.pop()
-        for _ in range(count):
-            self._V.pop()
-            self._W.pop()
+        self._n -= self._window_cols.pop()

@@ -113,8 +113,10 @@ class NewtonCoupling(ImplicitCoupling):
             self._A = None
 
     def report(self, n, t, iterations, worst, per) -> StepReport:
-        return StepReport(n, t, iterations, worst, True, per, self._step_evals,
-                          self._step_perturbed)
+        report = super().report(n, t, iterations, worst, per)
+        report.jacobian_evaluations = self._step_evals
+        report.perturbed_steps = self._step_perturbed
+        return report
 
     def next_iterate(self, x, xt, iteration, t, h):
         w = self.scaling.weights
@@ -190,6 +192,7 @@ class NewtonCoupling(ImplicitCoupling):
                     ol = s.out_links[k]
                     jac[k][:, j] = (out[ol] - u_out[ol]) / d
                     work[l] = u_in[l]
+            self.forget_steps(batch)
             for k in batch:
                 zero_rows = ~np.any(jac[k] != 0.0, axis=1)
                 const_out[s.out_links[k][zero_rows]] = True
@@ -212,7 +215,8 @@ class NewtonCoupling(ImplicitCoupling):
         self.perturbed_steps += steps
         self._step_evals += 1
         self._step_perturbed += steps
-        # The components are left after perturbed steps; the next pass restores them.
+        # The components are left after perturbed steps; the next pass restores them
+        # (forget_steps above).
         log.debug("t = %.6g s: Jacobian measured with %d perturbed steps", t, steps)
         return A
 
