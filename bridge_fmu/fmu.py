@@ -80,7 +80,7 @@ class BridgeSlave(Fmi2Slave):
         self._models: dict[float, BridgeModel] = {}
         self._last_model = None  # (step size, model) of the latest doStep
         self._active = np.ones(n)  # 1 for the ports in use (n_contacts), 0 above
-        self._sensor_dofs = self._sensor_n = None
+        self._sensor_weights = None
         self._get = {kind: {} for kind in _TYPES}  # per FMI type: value reference -> getter
         self._set = {kind: {} for kind in _TYPES}
         offsets = {"x": 0, "F": n, "w": 2 * n, "v": 3 * n, "midspan": 4 * n, "sensor": 4 * n}
@@ -101,7 +101,7 @@ class BridgeSlave(Fmi2Slave):
                                               ("midspan", "sensor") else var.index)
                 self._io_index[scalar.value_reference] = where
         self._input_index = {vr: k for vr, k in self._io_index.items() if k < 2 * n}
-        self._io_vrs, self._input_vrs = frozenset(self._io_index), frozenset(self._input_index)
+        self._read_slots, self._write_slots = {}, {}   # see _slots()
 
     # -- variable access ----------------------------------------------------
     def _accessors(self, var):
@@ -156,13 +156,29 @@ class BridgeSlave(Fmi2Slave):
     def set_boolean(self, vrs, values):
         self._write(vrs, values, "Boolean", bool)
 
+    @staticmethod
+    def _slots(cache: dict, index: dict, vrs):
+        """Positions in ``_io`` of value references ``vrs`` if ``index`` has them all, else None.
+
+        Cached per list of references: a master sets and gets the same lists every step.
+        """
+        key = tuple(vrs)
+        slots = cache.get(key)
+        if slots is None:
+            if len(cache) >= 64:
+                cache.clear()
+            slots = cache[key] = (np.array([index[vr] for vr in key], dtype=np.intp)
+                                  if all(vr in index for vr in key) else False)
+        return None if slots is False else slots
+
     def _read(self, vrs, kind, cast):
         try:
             if self._mode == "init" and self._dirty:
                 self._refresh_initial_outputs()
-            if kind == "Real" and self._io_vrs.issuperset(vrs):  # inputs and outputs only
-                values, where = self._io.tolist(), self._io_index
-                return [values[where[vr]] for vr in vrs]
+            if kind == "Real":
+                slots = self._slots(self._read_slots, self._io_index, vrs)
+                if slots is not None:                  # inputs and outputs only
+                    return self._io[slots].tolist()
             get = self._get[kind]
             return [cast(get[vr]()) for vr in vrs]
         except Exception as exc:  # noqa: BLE001 - raising here is fmi2Fatal in pythonfmu
@@ -171,12 +187,12 @@ class BridgeSlave(Fmi2Slave):
 
     def _write(self, vrs, values, kind, cast):
         try:
-            if kind == "Real" and self._input_vrs.issuperset(vrs):  # inputs only
-                io, where = self._io, self._input_index
-                for vr, value in zip(vrs, values):
-                    io[where[vr]] = float(value)
-                self._dirty = True
-                return
+            if kind == "Real":
+                slots = self._slots(self._write_slots, self._input_index, vrs)
+                if slots is not None:                  # inputs only
+                    self._io[slots] = values
+                    self._dirty = True
+                    return
             put = self._set[kind]
             for vr, value in zip(vrs, values):
                 put[vr](cast(value))
@@ -256,7 +272,10 @@ class BridgeSlave(Fmi2Slave):
             self._last_model = None
             mesh = self._model(DEFAULT_STEP_S).mesh
             dofs, n, _, _ = mesh.interpolation([0.5 * params.span_m, params.sensor_position_m])
-            self._sensor_dofs, self._sensor_n = dofs, n
+            weights = np.zeros((mesh.n_dofs, 2))   # column j: Hermite weights of sensor j
+            for j in range(2):
+                np.add.at(weights[:, j], dofs[j], n[j])
+            self._sensor_weights = weights
 
     def _model(self, step_size) -> BridgeModel:
         """The model factorised for ``step_size`` [s] (equal to 12 digits: same model)."""
@@ -284,7 +303,7 @@ class BridgeSlave(Fmi2Slave):
         model = self._model(DEFAULT_STEP_S)
         state = model.initial_state()
         x = self._x.copy()
-        self._publish(model, state, x, np.zeros_like(x))
+        self._publish(model, state, model.contact_points(x), np.zeros_like(x))
         self._state, self._x_last, self._time = state, x, self._start_time
         self._dirty = False
 
@@ -308,17 +327,17 @@ class BridgeSlave(Fmi2Slave):
             _check_inputs(self.table, "x", x)
             _check_inputs(self.table, "F", self._F)
         model = self._model(h)
-        state = model.step(self._state, x, self._F * self._active, t + h)
-        self._publish(model, state, x, (x - self._x_last) / h)
+        points = model.contact_points(x)
+        state = model.step_at(self._state, points, self._F * self._active, t + h)
+        self._publish(model, state, points, (x - self._x_last) / h)
         self._state, self._x_last, self._time = state, x, t + h
 
-    def _publish(self, model: BridgeModel, state: BridgeState, x, speed) -> None:
-        """Rail under every port (unused ones too) and the sensors."""
-        rail = model.rail_response(state, x, speed)
+    def _publish(self, model: BridgeModel, state: BridgeState, points, speed) -> None:
+        """Rail under every port (unused ones too) at ``points`` and the sensors."""
+        rail = model.rail_response_at(state, points, speed)
         self._w[:] = rail.w_m
         self._v[:] = rail.v_m_s
-        fields = state.uva[:, self._sensor_dofs]          # (3, 2 sensors, 4)
-        self._sensors[:] = (fields * self._sensor_n).sum(axis=-1)
+        np.matmul(state.uva, self._sensor_weights, out=self._sensors)   # (3, 2 sensors)
 
     # -- FMU state ------------------------------------------------------------
     def _get_fmu_state(self):

@@ -306,6 +306,11 @@ class BridgeModel:
         if not math.isfinite(float(np.vdot(x, x)) + float(np.vdot(F, F))):
             _check_finite("contact position x [m]", x)
             _check_finite("contact force F [N]", F)
+        return self.step_at(state, self.contact_points(x), F, time_s)
+
+    def step_at(self, state: BridgeState, points: ContactPoints, force_N: np.ndarray,
+                time_s: float = math.nan) -> BridgeState:
+        """:meth:`step` at contact points from :meth:`contact_points`, forces known finite."""
         # An implicit coupling repeats a step from the same (restored) state with new
         # forces: the history part of the right-hand side and of the new state is
         # computed once per state.  States are immutable, so identity is enough.
@@ -313,7 +318,7 @@ class BridgeModel:
             self._history = (self.history_rhs(state), self._P_old @ state.uva)
             self._history_of = state
         rhs, old_part = self._history
-        u_new = self.solve(rhs + self.load_vector(x, F))
+        u_new = self.solve(rhs + points.load_map @ force_N)
         self._check_deflection(u_new, time_s)
         uva = old_part + self._p_new[:, None] * u_new
         uva.flags.writeable = False
@@ -326,7 +331,11 @@ class BridgeModel:
         w = N(x)·u + r(x) and dw/dt = N(x)·u̇ + ẋ·(N'(x)·u + r'(x)); off the
         span the ground is rigid and only the profile remains.
         """
-        p = self.contact_points(x_m)
+        return self.rail_response_at(state, self.contact_points(x_m), speed_m_s)
+
+    @staticmethod
+    def rail_response_at(state: BridgeState, p: ContactPoints, speed_m_s) -> RailResponse:
+        """:meth:`rail_response` at contact points from :meth:`contact_points`."""
         k = p.x.size
         at = p.weights @ state.uva[:2].T      # (2k, 2): N·u, N·u̇ over N'·u, N'·u̇
         w = at[:k, 0] + p.r_m

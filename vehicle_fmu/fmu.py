@@ -104,7 +104,7 @@ class VehicleSlave(Fmi2Slave):
             if var.group in offsets:
                 self._io_index[scalar.value_reference] = offsets[var.group] + var.index
         self._input_index = {vr: k for vr, k in self._io_index.items() if k < 2 * n}
-        self._io_vrs, self._input_vrs = frozenset(self._io_index), frozenset(self._input_index)
+        self._read_slots, self._write_slots = {}, {}   # see _slots()
 
     # -- variable access ----------------------------------------------------
     def _accessors(self, var):
@@ -156,13 +156,29 @@ class VehicleSlave(Fmi2Slave):
     def set_boolean(self, vrs, values):
         self._write(vrs, values, "Boolean", bool)
 
+    @staticmethod
+    def _slots(cache: dict, index: dict, vrs):
+        """Positions in ``_io`` of value references ``vrs`` if ``index`` has them all, else None.
+
+        Cached per list of references: a master sets and gets the same lists every step.
+        """
+        key = tuple(vrs)
+        slots = cache.get(key)
+        if slots is None:
+            if len(cache) >= 64:
+                cache.clear()
+            slots = cache[key] = (np.array([index[vr] for vr in key], dtype=np.intp)
+                                  if all(vr in index for vr in key) else False)
+        return None if slots is False else slots
+
     def _read(self, vrs, kind, cast):
         try:
             if self._mode == "init" and self._dirty:
                 self._refresh_initial_outputs()
-            if kind == "Real" and self._io_vrs.issuperset(vrs):  # inputs and outputs only
-                values, where = self._io.tolist(), self._io_index
-                return [values[where[vr]] for vr in vrs]
+            if kind == "Real":
+                slots = self._slots(self._read_slots, self._io_index, vrs)
+                if slots is not None:                  # inputs and outputs only
+                    return self._io[slots].tolist()
             get = self._get[kind]
             return [cast(get[vr]()) for vr in vrs]
         except Exception as exc:  # noqa: BLE001 - raising here is fmi2Fatal in pythonfmu
@@ -171,12 +187,12 @@ class VehicleSlave(Fmi2Slave):
 
     def _write(self, vrs, values, kind, cast):
         try:
-            if kind == "Real" and self._input_vrs.issuperset(vrs):  # inputs only
-                io, where = self._io, self._input_index
-                for vr, value in zip(vrs, values):
-                    io[where[vr]] = float(value)
-                self._dirty = True
-                return
+            if kind == "Real":
+                slots = self._slots(self._write_slots, self._input_index, vrs)
+                if slots is not None:                  # inputs only
+                    self._io[slots] = values
+                    self._dirty = True
+                    return
             put = self._set[kind]
             for vr, value in zip(vrs, values):
                 put[vr](cast(value))
