@@ -1,12 +1,14 @@
 """``python -m master bench cosim``: co-simulation speed on the KO30/RSSR/tmo passage.
 
 One run prints, per coupling algorithm, the wall time per simulated second,
-the real-time factor, the iterations per step and the ratio to the
-monolithic solver; then the ratio of this master's explicit Jacobi to
-libcosim (libcosimpy) running the same SSP package with its fixed-step
-(Jacobi, zero-order hold) algorithm at the same step, given in integer
-nanoseconds.  An explicit scheme that diverges is reported as such, with
-the time it reached.
+the real-time factor, the iterations per step, the ratio to the monolithic
+solver and the relative L2 error of mid-span displacement and of low-passed
+acceleration against the monolithic solution at the same step; then the
+ratio of this master's explicit Jacobi to libcosim (libcosimpy) running the
+same SSP package with its fixed-step (Jacobi, zero-order hold) algorithm at
+the same step, given in integer nanoseconds.  Each wall time is the best of
+``repeat`` runs (the machine's noise is one-sided).  An explicit scheme that
+diverges is reported as such, with the time it reached.
 """
 from __future__ import annotations
 
@@ -20,11 +22,12 @@ from .errors import SimulationError
 log = logging.getLogger(__name__)
 
 # (name, extrapolation, rel_tol): implicit schemes at the CLI default tolerance, and
-# IQN-ILS also at a looser one to show what the tolerance costs.
+# IQN-ILS also at looser ones to show what the tolerance costs and buys (1e-8 is the
+# loosest that keeps both errors within the 1e-6 accuracy target on both spans).
 BENCH_ALGORITHMS = (("jacobi", "zoh", None), ("jacobi", "linear", None),
                     ("gauss-seidel", "zoh", None), ("aitken", "linear", 1e-10),
                     ("iqn-ils", "linear", 1e-10), ("newton", "linear", 1e-10),
-                    ("iqn-ils", "linear", 1e-6))
+                    ("iqn-ils", "linear", 1e-8), ("iqn-ils", "linear", 1e-6))
 
 
 def bench_scenario():
@@ -72,21 +75,34 @@ def time_libcosim_isolated(ssp_path: Path, step_s: float, n_steps: int) -> float
     return float(lines[-1].split("=", 1)[1])
 
 
-def bench_cosim(fmu_dir=None, scenario=None) -> str:
+def bench_cosim(fmu_dir=None, scenario=None, repeat: int = 3) -> str:
     """The benchmark table as text (see the module docstring)."""
+    from .accuracy import errors, lowpass
     from .cosim import run_cosim
     from .fmu_build import ensure_fmus
     from .monolithic import run_monolithic
     from .ssp import write_ssp
+    if isinstance(repeat, bool) or not isinstance(repeat, int) or repeat < 1:
+        raise ValueError(f"repeat = {repeat!r} must be a positive integer")
     sc = scenario or bench_scenario()
+    h = sc.time_step_s
     fmu_dir = Path(fmu_dir) if fmu_dir is not None else ensure_fmus(None)
-    sim_s = sc.n_steps * sc.time_step_s
-    t0 = time.perf_counter()
-    run_monolithic(sc, progress=False)
-    mono = time.perf_counter() - t0
-    lines = [f"bench cosim: {sc.describe()}, {sc.n_steps} steps, {sim_s:.2f} s simulated",
+    sim_s = sc.n_steps * h
+
+    def best_of(run):
+        walls = []
+        for _ in range(repeat):
+            t0 = time.perf_counter()
+            out = run()
+            walls.append(time.perf_counter() - t0)
+        return min(walls), out
+
+    mono, ref = best_of(lambda: run_monolithic(sc, progress=False))
+    ref_acc = lowpass(ref.acceleration_m_s2, sc.lowpass_hz, h)
+    lines = [f"bench cosim: {sc.describe()}, {sc.n_steps} steps, {sim_s:.2f} s simulated, "
+             f"best of {repeat}",
              f"{'solver':30s} {'wall [s]':>9s} {'s/sim-s':>9s} {'x real time':>11s} "
-             f"{'it/step':>8s} {'/ monolithic':>12s}",
+             f"{'it/step':>8s} {'/ monolithic':>12s} {'disp err':>9s} {'acc err':>9s}",
              f"{'monolithic':30s} {mono:9.3f} {mono / sim_s:9.4f} {sim_s / mono:11.1f} "
              f"{'':>8s} {1.0:12.1f}"]
     ours_jacobi = None
@@ -94,24 +110,27 @@ def bench_cosim(fmu_dir=None, scenario=None) -> str:
         label = f"{name} ({extrapolation}" + (f", tol {rel_tol:g})" if rel_tol else ")")
         t0 = time.perf_counter()
         try:
-            res = run_cosim(sc, coupling=name, extrapolation=extrapolation, fmu_dir=fmu_dir,
-                            rel_tol=rel_tol or 1e-10, progress=False)
-            wall = time.perf_counter() - t0
-            it = res["coupling_iterations"][1:].mean()
-            lines.append(f"{label:30s} {wall:9.3f} {wall / sim_s:9.4f} {sim_s / wall:11.1f} "
-                         f"{it:8.2f} {wall / mono:12.1f}")
-            if name == "jacobi" and extrapolation == "zoh":
-                ours_jacobi = wall
+            wall, res = best_of(lambda: run_cosim(sc, coupling=name, extrapolation=extrapolation,
+                                                  fmu_dir=fmu_dir, rel_tol=rel_tol or 1e-10,
+                                                  progress=False))
         except SimulationError as exc:
             wall = time.perf_counter() - t0
             reached = exc.partial.time_s[-1] if exc.partial is not None else float("nan")
             per = wall / reached if reached > 0 else float("nan")
             lines.append(f"{label:30s} unstable: stopped at t = {reached:.3f} s "
                          f"({per:.4f} s per simulated s until then)")
+            continue
+        it = res["coupling_iterations"][1:].mean()
+        disp = errors(res.displacement_m, ref.displacement_m)[0]
+        acc = errors(lowpass(res.acceleration_m_s2, sc.lowpass_hz, h), ref_acc)[0]
+        lines.append(f"{label:30s} {wall:9.3f} {wall / sim_s:9.4f} {sim_s / wall:11.1f} "
+                     f"{it:8.2f} {wall / mono:12.1f} {disp:9.1e} {acc:9.1e}")
+        if name == "jacobi" and extrapolation == "zoh":
+            ours_jacobi = wall
     with tempfile.TemporaryDirectory(prefix="vbi_bench_") as tmp:
         ssp = write_ssp(sc, Path(tmp) / "bench.ssp", fmu_dir)
         try:
-            lib = time_libcosim_isolated(Path(ssp), sc.time_step_s, sc.n_steps)
+            lib = min(time_libcosim_isolated(Path(ssp), h, sc.n_steps) for _ in range(repeat))
             lines.append(f"{'libcosim fixed-step (zoh)':30s} {lib:9.3f} {lib / sim_s:9.4f} "
                          f"{sim_s / lib:11.1f} {1.0:8.2f} {lib / mono:12.1f}")
             if ours_jacobi is not None:

@@ -123,7 +123,7 @@ def _cmd_bench(args) -> int:
         print(bench_sweep())
     else:
         from .bench_cosim import bench_cosim
-        print(bench_cosim())
+        print(bench_cosim(repeat=args.repeat))
     return 0
 
 
@@ -172,6 +172,8 @@ def create_parser() -> argparse.ArgumentParser:
     bench.add_argument("what", choices=("monolithic", "cosim", "sweep"))
     bench.add_argument("--no-opensees", action="store_true",
                        help="skip the OpenSees comparison (bench monolithic)")
+    bench.add_argument("--repeat", type=int, default=3,
+                       help="runs per entry; the best wall time is reported (bench cosim)")
     bench.set_defaults(execute=_cmd_bench)
 
     acc = sub.add_parser("accuracy", help="co-simulation versus monolithic accuracy table")

@@ -179,3 +179,20 @@ def test_wheel_flat_flight_path_reaches_the_car_fmu(built_fmus, composition, pay
                     fmu_parameters=params)
     assert rel_l2(res.displacement_m, ref.displacement_m) < 1e-6
     assert rel_l2(res.acceleration_m_s2, ref.acceleration_m_s2) < 1e-6
+
+
+def test_bench_cosim_table_states_speed_with_accuracy(built_fmus):
+    from master.bench_cosim import BENCH_ALGORITHMS, bench_cosim
+    sc = short(model="smo", free_vibration_s=0.05)
+    table = bench_cosim(fmu_dir=built_fmus, scenario=sc, repeat=1)
+    lines = table.splitlines()
+    assert "best of 1" in lines[0] and "disp err" in lines[1] and "acc err" in lines[1]
+    rows = {line[:30].strip(): line[30:].split() for line in lines[3:]}
+    for name, extrapolation, rel_tol in BENCH_ALGORITHMS:
+        label = f"{name} ({extrapolation}" + (f", tol {rel_tol:g})" if rel_tol else ")")
+        assert label in rows, label
+        if rel_tol is not None and rel_tol <= 1e-8:   # implicit: the accuracy target
+            disp, acc = float(rows[label][-2]), float(rows[label][-1])
+            assert disp < 1e-6 and acc < 1e-6, (label, disp, acc)
+    with pytest.raises(ValueError, match="repeat"):
+        bench_cosim(fmu_dir=built_fmus, scenario=sc, repeat=0)
