@@ -17,6 +17,9 @@ How an FMU is made (pythonfmu 0.7.0):
   of a unique name subclasses its slave class, so that several FMUs live in
   one Python process without sharing a module name (pythonfmu imports the
   entry script by file stem, with ``resources/`` on ``sys.path``);
+* the FMI plumbing both FMUs share (``bridge_fmu/fmi_slave.py``, one source)
+  is copied into each bundled package, replacing the car package's stub that
+  re-exports it in the source tree (``SHARED_MODULES``);
 * ``resources/requirements.txt`` pins numpy and scipy (``pythonfmu deploy``);
 * modelDescription.xml is completed from the interface tables
   (``bridge_fmu/variables.py``, ``vehicle_fmu/variables.py``): units and
@@ -48,6 +51,9 @@ DEFAULT_PORTS = 32
 LOAD_MODELS = ("mf", "mm", "smo", "tmo")
 SSP_SCENARIOS = (("KO30", "RSSR", 26.0), ("Radunia", "RSR", 49.0))  # preset, train, km/h
 RUNTIME_REQUIREMENTS = ("numpy", "scipy")
+# Modules with one source that every FMU bundles in its own package, in place of the
+# package's re-exporting stub (vehicle_fmu/fmi_slave.py re-exports bridge_fmu's).
+SHARED_MODULES = (ROOT / "bridge_fmu" / "fmi_slave.py",)
 STATUS_VALUE_REFERENCE = 0
 
 
@@ -124,6 +130,8 @@ def _build(model_id: str, package: Path, prefix: str, base_class: str, attribute
     with tempfile.TemporaryDirectory(prefix="vbi_build_") as tmp:
         stage = Path(tmp)
         shutil.copytree(package, stage / bundle, ignore=shutil.ignore_patterns("__pycache__"))
+        for shared in SHARED_MODULES:
+            shutil.copyfile(shared, stage / bundle / shared.name)
         script = stage / f"{entry}.py"
         script.write_text(_entry_script(model_id, bundle, base_class, attributes))
         requirements = stage / "requirements.txt"
@@ -142,7 +150,7 @@ def _build(model_id: str, package: Path, prefix: str, base_class: str, attribute
 def _digest(package: Path, model_id: str, attributes: dict) -> str:
     """Short hash of the FMU's identity and its package sources (unique bundle names)."""
     h = hashlib.sha256(f"{model_id}|{sorted(attributes.items())}".encode())
-    for path in sorted(package.glob("*.py")):
+    for path in sorted(package.glob("*.py")) + list(SHARED_MODULES):
         h.update(path.name.encode())
         h.update(path.read_bytes())
     return h.hexdigest()[:8]

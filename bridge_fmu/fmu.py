@@ -11,25 +11,17 @@ t + h.  The effective Newmark matrix is factorised on the first step of each
 step size and cached (communication step sizes equal to 12 significant
 digits share one factor).
 
-Error handling: pythonfmu 0.7.0 turns a Python exception into fmi2Fatal and
-releases the instance, so no entry point here ever raises.  A refused
-parameter, input or step is logged (naming the variable and value), latched
-in ``status.error`` and makes every later doStep fail; ``do_step`` returning
-False is fmi2Discard in pythonfmu, which the status shim that ``build.py``
-compiles into the FMU reports as fmi2Error.
+Error handling and the FMI plumbing (variable access, life cycle, state
+serialisation) are shared with the other FMU: see ``fmi_slave.py``.
 """
 from __future__ import annotations
 
-import base64
-import json
 import math
 
 import numpy as np
 from pythonfmu.default_experiment import DefaultExperiment
-from pythonfmu.enums import Fmi2Causality, Fmi2Initial, Fmi2Status, Fmi2Variability
-from pythonfmu.fmi2slave import Fmi2Slave
-from pythonfmu.variables import Boolean, Integer, Real
 
+from .fmi_slave import TableSlave, decode_state, encode_state
 from .errors import BridgeError, BridgeInputError, BridgeParameterError
 from .irregularities import BSplineProfile, EntryStep, RailJoint, RandomIrregularity
 from .track import CompositeProfile, FlatProfile, RailProfile
@@ -41,14 +33,13 @@ DEFAULT_STEP_S = PRESETS[DEFAULT_PRESET].time_step_s
 STATE_FORMAT = "vbi-bridge-fmu-state/2"
 TIME_TOLERANCE = 1e-9   # relative: doStep must start where the last one ended
 MAX_CACHED_STEPS = 8    # factorisations kept for different communication step sizes
-_TYPES = {"Real": Real, "Integer": Integer, "Boolean": Boolean}
 
 
 class FmuUsageError(BridgeError):
     """A call the FMI standard does not allow in the current state (named in the message)."""
 
 
-class BridgeSlave(Fmi2Slave):
+class BridgeSlave(TableSlave):
     """Bridge.fmu: the span and its track with ``n_ports`` contact ports."""
 
     n_ports = 32  # the generated entry script sets the built number
@@ -57,6 +48,8 @@ class BridgeSlave(Fmi2Slave):
     author = "vbi-cosim"
     version = "0.1.0"
     default_experiment = DefaultExperiment(start_time=0.0, step_size=DEFAULT_STEP_S)
+    model_error = BridgeError
+    state_format = STATE_FORMAT
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
@@ -68,12 +61,6 @@ class BridgeSlave(Fmi2Slave):
         self._x, self._F, self._w, self._v = (self._io[k * n:(k + 1) * n] for k in range(4))
         self._x[:] = [v.start for v in self.table if v.group == "x"]
         self._sensors = self._io[4 * n:].reshape(3, 2)  # (w, v, a) x (mid-span, sensor_x_m)
-        self._mode = "instantiated"
-        self._failed = False
-        self._error = ""
-        self._dirty = True
-        self._start_time = 0.0
-        self._time = 0.0
         self._state: BridgeState | None = None
         self._x_last: np.ndarray | None = None
         self._config = None      # (BridgeParameters, NewmarkScheme, profile key, RailProfile)
@@ -81,27 +68,15 @@ class BridgeSlave(Fmi2Slave):
         self._last_model = None  # (step size, model) of the latest doStep
         self._active = np.ones(n)  # 1 for the ports in use (n_contacts), 0 above
         self._sensor_weights = None
-        self._get = {kind: {} for kind in _TYPES}  # per FMI type: value reference -> getter
-        self._set = {kind: {} for kind in _TYPES}
         offsets = {"x": 0, "F": n, "w": 2 * n, "v": 3 * n, "midspan": 4 * n, "sensor": 4 * n}
-        self._io_index = {}  # value reference of a Real input or output -> position in _io
-        for var in self.table:
-            getter, setter = self._accessors(var)
-            scalar = _TYPES[var.kind](
-                var.name, causality=Fmi2Causality[var.causality],
-                variability=Fmi2Variability[var.variability],
-                initial=Fmi2Initial[var.initial] if var.initial else None,
-                description=var.description, getter=getter, setter=setter)
-            self.register_variable(scalar)
-            self._get[var.kind][scalar.value_reference] = getter
-            self._set[var.kind][scalar.value_reference] = setter
-            if var.group in offsets:
-                column = 1 if var.group == "sensor" else 0
-                where = offsets[var.group] + (2 * var.index + column if var.group in
-                                              ("midspan", "sensor") else var.index)
-                self._io_index[scalar.value_reference] = where
-        self._input_index = {vr: k for vr, k in self._io_index.items() if k < 2 * n}
-        self._read_slots, self._write_slots = {}, {}   # see _slots()
+
+        def io_position(var):
+            if var.group not in offsets:
+                return None
+            if var.group in ("midspan", "sensor"):   # (w, v, a) rows, (mid-span, sensor) columns
+                return offsets[var.group] + 2 * var.index + (var.group == "sensor")
+            return offsets[var.group] + var.index
+        self._register(self.table, io_position, n_inputs=2 * n)
 
     # -- variable access ----------------------------------------------------
     def _accessors(self, var):
@@ -118,127 +93,6 @@ class BridgeSlave(Fmi2Slave):
             return (lambda: float(array[i])), self._refuser(name, "is an output")
         column = 0 if var.group == "midspan" else 1
         return (lambda: float(self._sensors[i, column])), self._refuser(name, "is an output")
-
-    def _refuser(self, name, why):
-        return lambda value: self._fail(f"{name} {why} and cannot be set (value {value!r})")
-
-    def _parameter_setter(self, name):
-        def setter(value):
-            if self._mode not in ("instantiated", "init"):
-                self._fail(f"parameter {name} = {value!r} cannot be set after "
-                           "initialisation (variability fixed)")
-                return
-            self._par = {**self._par, name: value}   # never changed in place: states share it
-            self._dirty = True
-        return setter
-
-    def _input_setter(self, name, array, i):
-        def setter(value):  # finiteness is checked by the doStep that uses the value
-            array[i] = value
-            self._dirty = True
-        return setter
-
-    def get_real(self, vrs):
-        return self._read(vrs, "Real", float)
-
-    def get_integer(self, vrs):
-        return self._read(vrs, "Integer", int)
-
-    def get_boolean(self, vrs):
-        return self._read(vrs, "Boolean", bool)
-
-    def set_real(self, vrs, values):
-        self._write(vrs, values, "Real", float)
-
-    def set_integer(self, vrs, values):
-        self._write(vrs, values, "Integer", int)
-
-    def set_boolean(self, vrs, values):
-        self._write(vrs, values, "Boolean", bool)
-
-    @staticmethod
-    def _slots(cache: dict, index: dict, vrs):
-        """Positions in ``_io`` of value references ``vrs`` if ``index`` has them all, else None.
-
-        Cached per list of references: a master sets and gets the same lists every step.
-        """
-        key = tuple(vrs)
-        slots = cache.get(key)
-        if slots is None:
-            if len(cache) >= 64:
-                cache.clear()
-            slots = cache[key] = (np.array([index[vr] for vr in key], dtype=np.intp)
-                                  if all(vr in index for vr in key) else False)
-        return None if slots is False else slots
-
-    def _read(self, vrs, kind, cast):
-        try:
-            if self._mode == "init" and self._dirty:
-                self._refresh_initial_outputs()
-            if kind == "Real":
-                slots = self._slots(self._read_slots, self._io_index, vrs)
-                if slots is not None:                  # inputs and outputs only
-                    return self._io[slots].tolist()
-            get = self._get[kind]
-            return [cast(get[vr]()) for vr in vrs]
-        except Exception as exc:  # noqa: BLE001 - raising here is fmi2Fatal in pythonfmu
-            self._fail(f"fmi2Get{kind} of value references {list(vrs)} failed: {exc!r}")
-            return [cast(math.nan) if kind == "Real" else cast(0) for _ in vrs]
-
-    def _write(self, vrs, values, kind, cast):
-        try:
-            if kind == "Real":
-                slots = self._slots(self._write_slots, self._input_index, vrs)
-                if slots is not None:                  # inputs only
-                    self._io[slots] = values
-                    self._dirty = True
-                    return
-            put = self._set[kind]
-            for vr, value in zip(vrs, values):
-                put[vr](cast(value))
-        except Exception as exc:  # noqa: BLE001
-            self._fail(f"fmi2Set{kind} of value references {list(vrs)} failed: {exc!r}")
-
-    # -- life cycle -------------------------------------------------------------
-    def setup_experiment(self, start_time=0.0, stop_time=None, tolerance=None):
-        self._start_time = float(start_time)
-        self._time = self._start_time
-
-    def enter_initialization_mode(self):
-        self._mode = "init"
-        self._dirty = True
-
-    def exit_initialization_mode(self):
-        try:
-            self._initialise()
-        except BridgeError as exc:
-            self._fail(str(exc))
-        except Exception as exc:  # noqa: BLE001
-            self._fail(f"internal error in exitInitializationMode: {exc!r}")
-        self._mode = "step"
-
-    def terminate(self):
-        self._mode = "terminated"
-
-    def do_step(self, current_time, step_size):
-        if self._failed:
-            self.log(f"doStep at t = {current_time!r} s refused: this instance failed "
-                     f"earlier: {self._error}", Fmi2Status.error)
-            return False
-        try:
-            self._advance(current_time, step_size)
-        except BridgeError as exc:
-            return self._fail(str(exc))
-        except Exception as exc:  # noqa: BLE001
-            return self._fail(f"internal error in doStep: {exc!r}")
-        return True
-
-    def _fail(self, message: str) -> bool:
-        """Latch the failure, log it as an error and return False (the doStep result)."""
-        if not self._failed:
-            self._failed, self._error = True, message
-        self.log(message, Fmi2Status.error)
-        return False
 
     # -- model ----------------------------------------------------------------
     def _configure(self) -> None:
@@ -340,50 +194,30 @@ class BridgeSlave(Fmi2Slave):
         np.matmul(state.uva, self._sensor_weights, out=self._sensors)   # (3, 2 sensors)
 
     # -- FMU state ------------------------------------------------------------
-    def _get_fmu_state(self):
-        try:
-            return {
-                "format": STATE_FORMAT, "n_ports": int(self.n_ports), "mode": self._mode,
-                "failed": self._failed, "error": self._error, "params": self._par,
-                "start_time": self._start_time, "time": self._time,
-                "io": self._io.copy(), "x_last": self._x_last, "uva": self._state}
-        except Exception as exc:  # noqa: BLE001
-            self._fail(f"fmi2GetFMUstate failed: {exc!r}")
-            return {"invalid": f"fmi2GetFMUstate failed: {exc!r}"}
+    def _state_fields(self) -> dict:
+        return {"n_ports": int(self.n_ports), "x_last": self._x_last, "uva": self._state}
 
-    def _set_fmu_state(self, state):
-        try:
-            problem = _state_problem(state, self.n_ports)
-            if problem:
-                self._fail(f"fmi2SetFMUstate refused: {problem}")
-                return
-            self._mode, self._failed, self._error = state["mode"], state["failed"], state["error"]
-            same = state["params"] is self._par or state["params"] == self._par
-            reconfigure = not same or self._config is None
-            if not same:
-                self._par = dict(state["params"])
-            self._start_time, self._time = state["start_time"], state["time"]
-            self._io[:] = state["io"]
-            self._x_last = state["x_last"]          # never modified in place
-            uva = state["uva"]
-            if isinstance(uva, np.ndarray):      # a deserialised state
-                uva = BridgeState.from_rows(np.array(uva, dtype=float).reshape(3, -1))
-            self._state = uva
-            self._dirty = self._mode == "init"
-            if self._mode == "step" and not self._failed and reconfigure:
-                self._configure()  # a rollback keeps the parameters: nothing to rebuild
-        except Exception as exc:  # noqa: BLE001
-            self._fail(f"fmi2SetFMUstate failed: {exc!r}")
+    def _state_identity_problem(self, state) -> str:
+        if state.get("n_ports") != self.n_ports:
+            return f"it has {state.get('n_ports')} contact ports, this FMU {self.n_ports}"
+        return ""
+
+    def _restore_fields(self, state) -> None:
+        self._x_last = state["x_last"]          # never modified in place
+        uva = state["uva"]
+        if isinstance(uva, np.ndarray):      # a deserialised state
+            uva = BridgeState.from_rows(np.array(uva, dtype=float).reshape(3, -1))
+        self._state = uva
 
     @staticmethod
     def _fmu_state_to_bytes(state) -> bytes:
         if isinstance(state, dict):
             state = {k: (v.uva if isinstance(v, BridgeState) else v) for k, v in state.items()}
-        return _encode_state(state)
+        return encode_state(state)
 
     @staticmethod
     def _fmu_state_from_bytes(data: bytes):
-        return _decode_state(data)
+        return decode_state(data)
 
 
 PROFILE_PARAMETERS = ("entry_step_height_m", "entry_step_ramp_m", "rail_joint_x_m",
@@ -438,42 +272,3 @@ def _check_inputs(table, group: str, values: np.ndarray) -> None:
         name = next(v.name for v in table if v.group == group and v.index == i)
         raise BridgeInputError(name, float(values[i]), "is not finite")
 
-
-def _state_problem(state, n_ports: int) -> str:
-    if not isinstance(state, dict):
-        return f"not an FMU state of this FMU ({type(state).__name__})"
-    if "invalid" in state:
-        return str(state["invalid"])
-    if state.get("format") != STATE_FORMAT:
-        return f"format {state.get('format')!r} is not {STATE_FORMAT!r}"
-    if state.get("n_ports") != n_ports:
-        return f"it has {state.get('n_ports')} contact ports, this FMU {n_ports}"
-    return ""
-
-
-def _encode_state(state) -> bytes:
-    """JSON, with float arrays as base64 of little-endian float64 (bit-exact)."""
-    def default(obj):
-        if isinstance(obj, np.ndarray):
-            data = np.ascontiguousarray(obj, dtype="<f8")
-            return {"__f8__": base64.b64encode(data.tobytes()).decode("ascii"),
-                    "shape": list(data.shape)}
-        if isinstance(obj, np.generic):
-            return obj.item()
-        raise TypeError(f"cannot serialise {type(obj).__name__}")
-    try:
-        return json.dumps(state, default=default).encode("utf-8")
-    except Exception as exc:  # noqa: BLE001 - never raise into pythonfmu
-        return json.dumps({"invalid": f"fmi2SerializeFMUstate failed: {exc!r}"}).encode()
-
-
-def _decode_state(data: bytes):
-    def hook(obj):
-        if "__f8__" in obj:
-            raw = base64.b64decode(obj["__f8__"])
-            return np.frombuffer(raw, dtype="<f8").reshape(obj["shape"]).astype(float)
-        return obj
-    try:
-        return json.loads(bytes(data).decode("utf-8"), object_hook=hook)
-    except Exception as exc:  # noqa: BLE001
-        return {"invalid": f"fmi2DeSerializeFMUstate got no state of this FMU: {exc!r}"}

@@ -12,27 +12,19 @@ positions x = x0 + speed·(t + h) at t + h.  At initialisation the car sits in
 static equilibrium on the rail at the initial w inputs
 (:meth:`VehicleModel.static_state`) and F is the static wheelset force.
 
-Error handling: pythonfmu 0.7.0 turns a Python exception into fmi2Fatal and
-releases the instance, so no entry point here ever raises.  A refused
-parameter, input or step is logged (naming the variable and value), latched
-in ``status.error`` and makes every later doStep fail; ``do_step`` returning
-False is fmi2Discard in pythonfmu, which the status shim that ``build.py``
-compiles into the FMU reports as fmi2Error.
+Error handling and the FMI plumbing (variable access, life cycle, state
+serialisation) are shared with the other FMU: see ``fmi_slave.py``.
 """
 from __future__ import annotations
 
-import base64
-import json
 import math
 from dataclasses import replace
 
 import numpy as np
 from pythonfmu.default_experiment import DefaultExperiment
-from pythonfmu.enums import Fmi2Causality, Fmi2Initial, Fmi2Status, Fmi2Variability
-from pythonfmu.fmi2slave import Fmi2Slave
-from pythonfmu.variables import Boolean, Integer, Real
 
 from .cars import WHEELSETS_PER_CAR, en57_car
+from .fmi_slave import TableSlave, decode_state, encode_state
 from .errors import VehicleError, VehicleInputError, VehicleParameterError
 from .load_models import LOAD_MODELS, wheelset_system
 from .model import VehicleModel, VehicleState
@@ -43,20 +35,21 @@ DEFAULT_STEP_S = 0.004
 STATE_FORMAT = "vbi-vehicle-fmu-state/2"
 TIME_TOLERANCE = 1e-9   # relative: doStep must start where the last one ended
 MAX_CACHED_STEPS = 8    # Newmark inverses kept for different communication step sizes
-_TYPES = {"Real": Real, "Integer": Integer, "Boolean": Boolean}
 
 
 class FmuUsageError(VehicleError):
     """A call the FMI standard does not allow in the current state (named in the message)."""
 
 
-class VehicleSlave(Fmi2Slave):
+class VehicleSlave(TableSlave):
     """One railway car of load model ``load_model`` with four wheelset ports."""
 
     load_model = "tmo"  # the generated entry script sets the FMU's model
     author = "vbi-cosim"
     version = "0.1.0"
     default_experiment = DefaultExperiment(start_time=0.0, step_size=DEFAULT_STEP_S)
+    model_error = VehicleError
+    state_format = STATE_FORMAT
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
@@ -64,8 +57,6 @@ class VehicleSlave(Fmi2Slave):
                             "four wheelset ports; vertical quantities positive downward.")
         n, d = WHEELSETS_PER_CAR, len(DOF_NAMES[self.load_model])
         self.table = vehicle_variables(self.load_model)
-        # Replaced, never changed in place: an FMU state shares it, and a rollback that
-        # brings back the same dict knows that the parameters did not change.
         self._par = {v.name: v.start for v in self.table if v.causality == "parameter"}
         # All Real inputs and outputs in one buffer [w, v, x, F, z, a] (an FMU state copies
         # it at once); the names below are views into it.
@@ -75,12 +66,6 @@ class VehicleSlave(Fmi2Slave):
         self._z, self._a = self._io[4 * n:4 * n + n * d], self._io[4 * n + n * d:]
         self._inputs = self._io[:2 * n]
         self._z_by_wheelset, self._a_by_wheelset = self._z.reshape(n, d), self._a.reshape(n, d)
-        self._mode = "instantiated"
-        self._failed = False
-        self._error = ""
-        self._dirty = True
-        self._start_time = 0.0
-        self._time = 0.0
         self._state: VehicleState | None = None
         self._config = None      # (CarParameters, beta, gamma) the models are built for
         self._system = None
@@ -88,23 +73,9 @@ class VehicleSlave(Fmi2Slave):
         self._last_step, self._last_model = None, None  # the model of the last doStep's h
         self._x0 = np.zeros(n)
         self._speed = 0.0
-        self._get = {kind: {} for kind in _TYPES}  # per FMI type: value reference -> getter
-        self._set = {kind: {} for kind in _TYPES}
-        self._io_index = {}  # value reference of a Real input or output -> position in _io
-        for var in self.table:
-            getter, setter = self._accessors(var)
-            scalar = _TYPES[var.kind](
-                var.name, causality=Fmi2Causality[var.causality],
-                variability=Fmi2Variability[var.variability],
-                initial=Fmi2Initial[var.initial] if var.initial else None,
-                description=var.description, getter=getter, setter=setter)
-            self.register_variable(scalar)
-            self._get[var.kind][scalar.value_reference] = getter
-            self._set[var.kind][scalar.value_reference] = setter
-            if var.group in offsets:
-                self._io_index[scalar.value_reference] = offsets[var.group] + var.index
-        self._input_index = {vr: k for vr, k in self._io_index.items() if k < 2 * n}
-        self._read_slots, self._write_slots = {}, {}   # see _slots()
+        self._register(self.table, lambda var: (offsets[var.group] + var.index
+                                                if var.group in offsets else None),
+                       n_inputs=2 * n)
 
     # -- variable access ----------------------------------------------------
     def _accessors(self, var):
@@ -118,127 +89,6 @@ class VehicleSlave(Fmi2Slave):
             return (lambda: float(array[i])), self._input_setter(name, array, i)
         array = {"x": self._x, "F": self._F, "z": self._z, "a": self._a}[var.group]
         return (lambda: float(array[i])), self._refuser(name, "is an output")
-
-    def _refuser(self, name, why):
-        return lambda value: self._fail(f"{name} {why} and cannot be set (value {value!r})")
-
-    def _parameter_setter(self, name):
-        def setter(value):
-            if self._mode not in ("instantiated", "init"):
-                self._fail(f"parameter {name} = {value!r} cannot be set after "
-                           "initialisation (variability fixed)")
-                return
-            self._par = {**self._par, name: value}
-            self._dirty = True
-        return setter
-
-    def _input_setter(self, name, array, i):
-        def setter(value):  # finiteness is checked by the doStep that uses the value
-            array[i] = value
-            self._dirty = True
-        return setter
-
-    def get_real(self, vrs):
-        return self._read(vrs, "Real", float)
-
-    def get_integer(self, vrs):
-        return self._read(vrs, "Integer", int)
-
-    def get_boolean(self, vrs):
-        return self._read(vrs, "Boolean", bool)
-
-    def set_real(self, vrs, values):
-        self._write(vrs, values, "Real", float)
-
-    def set_integer(self, vrs, values):
-        self._write(vrs, values, "Integer", int)
-
-    def set_boolean(self, vrs, values):
-        self._write(vrs, values, "Boolean", bool)
-
-    @staticmethod
-    def _slots(cache: dict, index: dict, vrs):
-        """Positions in ``_io`` of value references ``vrs`` if ``index`` has them all, else None.
-
-        Cached per list of references: a master sets and gets the same lists every step.
-        """
-        key = tuple(vrs)
-        slots = cache.get(key)
-        if slots is None:
-            if len(cache) >= 64:
-                cache.clear()
-            slots = cache[key] = (np.array([index[vr] for vr in key], dtype=np.intp)
-                                  if all(vr in index for vr in key) else False)
-        return None if slots is False else slots
-
-    def _read(self, vrs, kind, cast):
-        try:
-            if self._mode == "init" and self._dirty:
-                self._refresh_initial_outputs()
-            if kind == "Real":
-                slots = self._slots(self._read_slots, self._io_index, vrs)
-                if slots is not None:                  # inputs and outputs only
-                    return self._io[slots].tolist()
-            get = self._get[kind]
-            return [cast(get[vr]()) for vr in vrs]
-        except Exception as exc:  # noqa: BLE001 - raising here is fmi2Fatal in pythonfmu
-            self._fail(f"fmi2Get{kind} of value references {list(vrs)} failed: {exc!r}")
-            return [cast(math.nan) if kind == "Real" else cast(0) for _ in vrs]
-
-    def _write(self, vrs, values, kind, cast):
-        try:
-            if kind == "Real":
-                slots = self._slots(self._write_slots, self._input_index, vrs)
-                if slots is not None:                  # inputs only
-                    self._io[slots] = values
-                    self._dirty = True
-                    return
-            put = self._set[kind]
-            for vr, value in zip(vrs, values):
-                put[vr](cast(value))
-        except Exception as exc:  # noqa: BLE001
-            self._fail(f"fmi2Set{kind} of value references {list(vrs)} failed: {exc!r}")
-
-    # -- life cycle -------------------------------------------------------------
-    def setup_experiment(self, start_time=0.0, stop_time=None, tolerance=None):
-        self._start_time = float(start_time)
-        self._time = self._start_time
-
-    def enter_initialization_mode(self):
-        self._mode = "init"
-        self._dirty = True
-
-    def exit_initialization_mode(self):
-        try:
-            self._initialise()
-        except VehicleError as exc:
-            self._fail(str(exc))
-        except Exception as exc:  # noqa: BLE001
-            self._fail(f"internal error in exitInitializationMode: {exc!r}")
-        self._mode = "step"
-
-    def terminate(self):
-        self._mode = "terminated"
-
-    def do_step(self, current_time, step_size):
-        if self._failed:
-            self.log(f"doStep at t = {current_time!r} s refused: this instance failed "
-                     f"earlier: {self._error}", Fmi2Status.error)
-            return False
-        try:
-            self._advance(current_time, step_size)
-        except VehicleError as exc:
-            return self._fail(str(exc))
-        except Exception as exc:  # noqa: BLE001
-            return self._fail(f"internal error in doStep: {exc!r}")
-        return True
-
-    def _fail(self, message: str) -> bool:
-        """Latch the failure, log it as an error and return False (the doStep result)."""
-        if not self._failed:
-            self._failed, self._error = True, message
-        self.log(message, Fmi2Status.error)
-        return False
 
     # -- model ----------------------------------------------------------------
     def _configure(self) -> None:
@@ -363,86 +213,36 @@ class VehicleSlave(Fmi2Slave):
         self._a_by_wheelset[...] = state.zdd
 
     # -- FMU state ------------------------------------------------------------
-    def _get_fmu_state(self):
-        try:
-            return {  # the vehicle state and the parameter dict are immutable: shared
-                "format": STATE_FORMAT, "load_model": self.load_model, "mode": self._mode,
-                "failed": self._failed, "error": self._error, "params": self._par,
-                "start_time": self._start_time, "time": self._time, "io": self._io.copy(),
-                "vehicle": self._state}
-        except Exception as exc:  # noqa: BLE001
-            self._fail(f"fmi2GetFMUstate failed: {exc!r}")
-            return {"invalid": f"fmi2GetFMUstate failed: {exc!r}"}
+    def _state_fields(self) -> dict:
+        return {"load_model": self.load_model, "vehicle": self._state}
 
-    def _set_fmu_state(self, state):
-        try:
-            problem = _state_problem(state, self.load_model)
-            if problem:
-                self._fail(f"fmi2SetFMUstate refused: {problem}")
-                return
-            self._mode, self._failed, self._error = state["mode"], state["failed"], state["error"]
-            params = state["params"]  # the same dict on a rollback: no comparison needed
-            reconfigure = self._config is None or (params is not self._par and params != self._par)
-            self._par = params
-            self._start_time, self._time = state["start_time"], state["time"]
-            self._io[...] = state["io"]
-            self._state = state["vehicle"]
-            self._dirty = self._mode == "init"
-            if self._mode == "step" and not self._failed and reconfigure:
-                self._configure()  # a rollback keeps the parameters: nothing to rebuild
-        except Exception as exc:  # noqa: BLE001
-            self._fail(f"fmi2SetFMUstate failed: {exc!r}")
+    def _state_identity_problem(self, state) -> str:
+        if state.get("load_model") != self.load_model:
+            return (f"it is a state of load model {state.get('load_model')!r}, "
+                    f"this FMU {self.load_model!r}")
+        if not (state.get("vehicle") is None or isinstance(state["vehicle"], VehicleState)):
+            return f"its vehicle state is a {type(state['vehicle']).__name__}"
+        return ""
+
+    def _restore_fields(self, state) -> None:
+        self._state = state["vehicle"]
 
     @staticmethod
     def _fmu_state_to_bytes(state) -> bytes:
-        return _encode_state(state)
+        return encode_state(state, default=_vehicle_state_to_json)
 
     @staticmethod
     def _fmu_state_from_bytes(data: bytes):
-        return _decode_state(data)
+        return decode_state(data, hook=_vehicle_state_from_json)
 
 
-def _state_problem(state, load_model: str) -> str:
-    if not isinstance(state, dict):
-        return f"not an FMU state of this FMU ({type(state).__name__})"
-    if "invalid" in state:
-        return str(state["invalid"])
-    if state.get("format") != STATE_FORMAT:
-        return f"format {state.get('format')!r} is not {STATE_FORMAT!r}"
-    if state.get("load_model") != load_model:
-        return f"it is a state of load model {state.get('load_model')!r}, this FMU {load_model!r}"
-    if not (state.get("vehicle") is None or isinstance(state["vehicle"], VehicleState)):
-        return f"its vehicle state is a {type(state['vehicle']).__name__}"
-    return ""
+def _vehicle_state_to_json(obj):
+    if isinstance(obj, VehicleState):
+        return {"__vehicle_state__": obj.as_vector(), "shape": list(obj.z.shape)}
+    return None
 
 
-def _encode_state(state) -> bytes:
-    """JSON, with float arrays as base64 of little-endian float64 (bit-exact)."""
-    def default(obj):
-        if isinstance(obj, VehicleState):
-            return {"__vehicle_state__": obj.as_vector(), "shape": list(obj.z.shape)}
-        if isinstance(obj, np.ndarray):
-            data = np.ascontiguousarray(obj, dtype="<f8")
-            return {"__f8__": base64.b64encode(data.tobytes()).decode("ascii"),
-                    "shape": list(data.shape)}
-        if isinstance(obj, np.generic):
-            return obj.item()
-        raise TypeError(f"cannot serialise {type(obj).__name__}")
-    try:
-        return json.dumps(state, default=default).encode("utf-8")
-    except Exception as exc:  # noqa: BLE001 - never raise into pythonfmu
-        return json.dumps({"invalid": f"fmi2SerializeFMUstate failed: {exc!r}"}).encode()
-
-
-def _decode_state(data: bytes):
-    def hook(obj):
-        if "__f8__" in obj:
-            raw = base64.b64decode(obj["__f8__"])
-            return np.frombuffer(raw, dtype="<f8").reshape(obj["shape"]).astype(float)
-        if "__vehicle_state__" in obj:
-            return VehicleState.from_vector(obj["__vehicle_state__"], obj["shape"])
-        return obj
-    try:
-        return json.loads(bytes(data).decode("utf-8"), object_hook=hook)
-    except Exception as exc:  # noqa: BLE001
-        return {"invalid": f"fmi2DeSerializeFMUstate got no state of this FMU: {exc!r}"}
+def _vehicle_state_from_json(obj):
+    if "__vehicle_state__" in obj:
+        return VehicleState.from_vector(obj["__vehicle_state__"], obj["shape"])
+    return None
