@@ -31,17 +31,21 @@ from pythonfmu.fmi2slave import Fmi2Slave
 from pythonfmu.variables import Boolean, Integer, Real
 
 TYPES = {"Real": Real, "Integer": Integer, "Boolean": Boolean}
+TIME_TOLERANCE = 1e-9   # relative: doStep must start where the last one ended
+MAX_CACHED_STEPS = 8    # models kept for different communication step sizes
 
 
 class TableSlave(Fmi2Slave):
     """A pythonfmu slave over an interface table, with one real I/O buffer.
 
     A subclass sets ``model_error`` to its package's error base class (such
-    an error refuses the call and its message is logged).  Its ``__init__``
-    creates ``self._io`` and then calls :meth:`_register`.
+    an error refuses the call and its message is logged) and ``usage_error``
+    to the subclass of it for calls the FMI standard does not allow.  Its
+    ``__init__`` creates ``self._io`` and then calls :meth:`_register`.
     """
 
     model_error: type[Exception] = Exception
+    usage_error: type[Exception] = Exception
     state_format = ""   # the FMU state's format tag (versioned)
 
     def __init__(self, **kwargs):
@@ -52,6 +56,8 @@ class TableSlave(Fmi2Slave):
         self._dirty = True
         self._start_time = 0.0
         self._time = 0.0
+        self._config = None   # what the models are built for (set by _configure)
+        self._forget_models()
 
     def _register(self, table, io_position, n_inputs: int) -> None:
         """Register the variables of ``table``.
@@ -82,6 +88,15 @@ class TableSlave(Fmi2Slave):
     # -- variable access ----------------------------------------------------
     def _accessors(self, var):
         """(getter, setter) of a table variable."""
+        name = var.name
+        if var.group == "status":
+            return (lambda: self._failed), self._refuser(name, "is computed by the FMU")
+        if var.group == "parameter":
+            return (lambda: self._par[name]), self._parameter_setter(name)
+        return self._io_accessors(var)
+
+    def _io_accessors(self, var):
+        """(getter, setter) of an input or output of the model."""
         raise NotImplementedError
 
     def _refuser(self, name, why):
@@ -238,7 +253,41 @@ class TableSlave(Fmi2Slave):
         except Exception as exc:  # noqa: BLE001
             self._fail(f"fmi2SetFMUstate failed: {exc!r}")
 
+    # -- models per step size --------------------------------------------------
+    def _forget_models(self) -> None:
+        """Drop the models built for the previous configuration."""
+        self._models: dict[float, object] = {}
+        self._last_step, self._last_model = None, None   # the model of the last doStep's h
+
+    def _model(self, step_size):
+        """The model for ``step_size`` [s], built once (equal to 12 digits: same model)."""
+        if step_size == self._last_step and type(step_size) is float:
+            return self._last_model
+        if not isinstance(step_size, float) or not math.isfinite(step_size) or step_size <= 0:
+            raise self.usage_error(f"communication step size h = {step_size!r} s must be "
+                                   "positive and finite")
+        key = float(f"{step_size:.12g}")
+        model = self._models.get(key)
+        if model is None:
+            if len(self._models) >= MAX_CACHED_STEPS:
+                self._models.clear()
+            model = self._models[key] = self._build_model(key)
+        self._last_step, self._last_model = step_size, model
+        return model
+
+    def _check_step_call(self, t: float) -> None:
+        """Refuse a doStep outside step mode or not starting at the FMU's time ``_time``."""
+        if self._mode != "step":
+            raise self.usage_error(f"doStep at t = {t!r} s is not allowed in mode {self._mode!r}")
+        if not abs(t - self._time) <= TIME_TOLERANCE * max(1.0, abs(t)):
+            raise self.usage_error(f"doStep current time t = {t!r} s does not continue the "
+                                   f"FMU time {self._time!r} s")
+
     # -- model hooks ------------------------------------------------------------
+    def _build_model(self, step_s: float):
+        """The model of the current configuration for communication step ``step_s`` [s]."""
+        raise NotImplementedError
+
     def _configure(self) -> None:
         """Validate the parameters ``_par`` and (re)build the models; sets ``_config``."""
         raise NotImplementedError

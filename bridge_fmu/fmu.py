@@ -31,8 +31,6 @@ from .variables import DEFAULT_PRESET, PROFILE_COEFFICIENTS, bridge_variables
 
 DEFAULT_STEP_S = PRESETS[DEFAULT_PRESET].time_step_s
 STATE_FORMAT = "vbi-bridge-fmu-state/2"
-TIME_TOLERANCE = 1e-9   # relative: doStep must start where the last one ended
-MAX_CACHED_STEPS = 8    # factorisations kept for different communication step sizes
 
 
 class FmuUsageError(BridgeError):
@@ -49,6 +47,7 @@ class BridgeSlave(TableSlave):
     version = "0.1.0"
     default_experiment = DefaultExperiment(start_time=0.0, step_size=DEFAULT_STEP_S)
     model_error = BridgeError
+    usage_error = FmuUsageError
     state_format = STATE_FORMAT
 
     def __init__(self, **kwargs):
@@ -63,9 +62,7 @@ class BridgeSlave(TableSlave):
         self._sensors = self._io[4 * n:].reshape(3, 2)  # (w, v, a) x (mid-span, sensor_x_m)
         self._state: BridgeState | None = None
         self._x_last: np.ndarray | None = None
-        self._config = None      # (BridgeParameters, NewmarkScheme, profile key, RailProfile)
-        self._models: dict[float, BridgeModel] = {}
-        self._last_model = None  # (step size, model) of the latest doStep
+        # _config: (BridgeParameters, NewmarkScheme, profile key, RailProfile)
         self._active = np.ones(n)  # 1 for the ports in use (n_contacts), 0 above
         self._sensor_weights = None
         offsets = {"x": 0, "F": n, "w": 2 * n, "v": 3 * n, "midspan": 4 * n, "sensor": 4 * n}
@@ -79,12 +76,8 @@ class BridgeSlave(TableSlave):
         self._register(self.table, io_position, n_inputs=2 * n)
 
     # -- variable access ----------------------------------------------------
-    def _accessors(self, var):
+    def _io_accessors(self, var):
         name, i = var.name, var.index
-        if var.group == "status":
-            return (lambda: self._failed), self._refuser(name, "is computed by the FMU")
-        if var.group == "parameter":
-            return (lambda: self._par[name]), self._parameter_setter(name)
         if var.group in ("x", "F"):
             array = self._x if var.group == "x" else self._F
             return (lambda: float(array[i])), self._input_setter(name, array, i)
@@ -121,9 +114,8 @@ class BridgeSlave(TableSlave):
         profile_key = tuple(p[k] for k in PROFILE_PARAMETERS)
         if self._config is None or self._config[:2] != (params, scheme) \
                 or self._config[2] != profile_key:
-            self._config, self._models = (params, scheme, profile_key,
-                                          rail_profile(p, params.span_m)), {}
-            self._last_model = None
+            self._config = (params, scheme, profile_key, rail_profile(p, params.span_m))
+            self._forget_models()
             mesh = self._model(DEFAULT_STEP_S).mesh
             dofs, n, _, _ = mesh.interpolation([0.5 * params.span_m, params.sensor_position_m])
             weights = np.zeros((mesh.n_dofs, 2))   # column j: Hermite weights of sensor j
@@ -131,23 +123,9 @@ class BridgeSlave(TableSlave):
                 np.add.at(weights[:, j], dofs[j], n[j])
             self._sensor_weights = weights
 
-    def _model(self, step_size) -> BridgeModel:
-        """The model factorised for ``step_size`` [s] (equal to 12 digits: same model)."""
-        last = self._last_model
-        if last is not None and last[0] == step_size:
-            return last[1]
-        if not isinstance(step_size, float) or not math.isfinite(step_size) or step_size <= 0:
-            raise FmuUsageError(f"communication step size h = {step_size!r} s must be "
-                                "positive and finite")
-        key = float(f"{step_size:.12g}")
-        model = self._models.get(key)
-        if model is None:
-            if len(self._models) >= MAX_CACHED_STEPS:
-                self._models.clear()
-            params, scheme, _, profile = self._config
-            model = self._models[key] = BridgeModel(params, key, scheme, profile)
-        self._last_model = (step_size, model)
-        return model
+    def _build_model(self, step_s: float) -> BridgeModel:
+        params, scheme, _, profile = self._config
+        return BridgeModel(params, step_s, scheme, profile)
 
     def _initialise(self) -> None:
         """Unloaded span at rest; outputs at the initial contact positions."""
@@ -171,11 +149,7 @@ class BridgeSlave(TableSlave):
             self._dirty = False
 
     def _advance(self, t: float, h: float) -> None:
-        if self._mode != "step":
-            raise FmuUsageError(f"doStep at t = {t!r} s is not allowed in mode {self._mode!r}")
-        if not abs(t - self._time) <= TIME_TOLERANCE * max(1.0, abs(t)):
-            raise FmuUsageError(f"doStep current time t = {t!r} s does not continue the "
-                                f"FMU time {self._time!r} s")
+        self._check_step_call(t)
         x = self._x.copy()
         if not math.isfinite(float(np.vdot(x, x)) + float(np.vdot(self._F, self._F))):
             _check_inputs(self.table, "x", x)

@@ -33,8 +33,6 @@ from .variables import DEFAULT_CAR, DOF_NAMES, MODEL_CAR_FIELDS, vehicle_variabl
 
 DEFAULT_STEP_S = 0.004
 STATE_FORMAT = "vbi-vehicle-fmu-state/2"
-TIME_TOLERANCE = 1e-9   # relative: doStep must start where the last one ended
-MAX_CACHED_STEPS = 8    # Newmark inverses kept for different communication step sizes
 
 
 class FmuUsageError(VehicleError):
@@ -49,6 +47,7 @@ class VehicleSlave(TableSlave):
     version = "0.1.0"
     default_experiment = DefaultExperiment(start_time=0.0, step_size=DEFAULT_STEP_S)
     model_error = VehicleError
+    usage_error = FmuUsageError
     state_format = STATE_FORMAT
 
     def __init__(self, **kwargs):
@@ -67,10 +66,8 @@ class VehicleSlave(TableSlave):
         self._inputs = self._io[:2 * n]
         self._z_by_wheelset, self._a_by_wheelset = self._z.reshape(n, d), self._a.reshape(n, d)
         self._state: VehicleState | None = None
-        self._config = None      # (CarParameters, beta, gamma) the models are built for
+        # _config: (CarParameters, beta, gamma) the models are built for
         self._system = None
-        self._models: dict[float, VehicleModel] = {}
-        self._last_step, self._last_model = None, None  # the model of the last doStep's h
         self._x0 = np.zeros(n)
         self._speed = 0.0
         self._register(self.table, lambda var: (offsets[var.group] + var.index
@@ -78,12 +75,8 @@ class VehicleSlave(TableSlave):
                        n_inputs=2 * n)
 
     # -- variable access ----------------------------------------------------
-    def _accessors(self, var):
+    def _io_accessors(self, var):
         name, i = var.name, var.index
-        if var.group == "status":
-            return (lambda: self._failed), self._refuser(name, "is computed by the FMU")
-        if var.group == "parameter":
-            return (lambda: self._par[name]), self._parameter_setter(name)
         if var.group in ("w", "v"):
             array = self._w_in if var.group == "w" else self._v_in
             return (lambda: float(array[i])), self._input_setter(name, array, i)
@@ -107,8 +100,8 @@ class VehicleSlave(TableSlave):
                 raise VehicleParameterError(key, value, f"must be {need}")
         if self._config != (car, beta, gamma):
             self._system = wheelset_system(self.load_model, car)
-            self._config, self._models = (car, beta, gamma), {}
-            self._last_step, self._last_model = None, None
+            self._config = (car, beta, gamma)
+            self._forget_models()
         self._speed = float(p["speed_m_s"])
         self._x0 = p["front_x0_m"] - np.array(car.axle_offsets_m)
         self._flat = None
@@ -133,22 +126,9 @@ class VehicleSlave(TableSlave):
         rolled = np.full(WHEELSETS_PER_CAR, self._speed * time_s)
         return self._flat.offset_m(rolled), self._speed * self._flat.slope(rolled)
 
-    def _model(self, step_size) -> VehicleModel:
-        """The model for ``step_size`` [s] (equal to 12 digits: same model)."""
-        if step_size == self._last_step and type(step_size) is float:
-            return self._last_model
-        if not isinstance(step_size, float) or not math.isfinite(step_size) or step_size <= 0:
-            raise FmuUsageError(f"communication step size h = {step_size!r} s must be "
-                                "positive and finite")
-        key = float(f"{step_size:.12g}")
-        model = self._models.get(key)
-        if model is None:
-            if len(self._models) >= MAX_CACHED_STEPS:
-                self._models.clear()
-            _, beta, gamma = self._config
-            model = self._models[key] = VehicleModel(self._system, key, beta, gamma)
-        self._last_step, self._last_model = step_size, model
-        return model
+    def _build_model(self, step_s: float) -> VehicleModel:
+        _, beta, gamma = self._config
+        return VehicleModel(self._system, step_s, beta, gamma)
 
     def _initialise(self) -> None:
         """Static equilibrium on the rail at the initial w inputs; static contact forces."""
@@ -176,11 +156,7 @@ class VehicleSlave(TableSlave):
             self._dirty = False
 
     def _advance(self, t: float, h: float) -> None:
-        if self._mode != "step":
-            raise FmuUsageError(f"doStep at t = {t!r} s is not allowed in mode {self._mode!r}")
-        if not abs(t - self._time) <= TIME_TOLERANCE * max(1.0, abs(t)):
-            raise FmuUsageError(f"doStep current time t = {t!r} s does not continue the "
-                                f"FMU time {self._time!r} s")
+        self._check_step_call(t)
         model = self._model(h)
         w, v = self._w_in, self._v_in  # the model keeps no reference to them
         if self._flat is not None:
