@@ -238,6 +238,36 @@ def test_newmark_step_conserves_energy_without_damping():
     assert energy(state) == pytest.approx(e0, rel=1e-9)
 
 
+def test_repeated_steps_from_one_state_match_the_newmark_formula():
+    """An implicit coupling steps again from a restored state with new forces (and the
+    model caches the history part per state): every step must equal Newmark written out."""
+    p = bridge_preset("KO30").parameters
+    model = BridgeModel(p, 0.004)
+    rng = np.random.default_rng(3)
+
+    def reference(state, x, F):
+        dofs, n, _, _ = model.mesh.interpolation(x)
+        load = np.zeros(model.n_dofs)
+        np.add.at(load, dofs.ravel(), (n * F[:, None]).ravel())
+        return model.complete_step(state, model.solve(model.history_rhs(state) + load))
+
+    s0 = model.step(model.initial_state(), np.array([10.0, 12.5]), np.array([9e4, 9e4]))
+    s1 = model.step(s0, np.array([10.03, 12.53]), np.array([9.1e4, 8.9e4]))
+    x = np.array([-1.0, 10.06, 12.56, 31.0])          # two axles off the span
+    for state in (s1, s0, s1, s1.copy()):              # back and forth, and an equal copy
+        F = 9e4 + 1e3 * rng.standard_normal(4)
+        new = model.step(state, x, F)
+        ref = reference(state, x, F)
+        np.testing.assert_allclose(new.uva, ref.uva, rtol=1e-12, atol=1e-18)
+        assert not new.uva.flags.writeable            # states are immutable
+    rail = model.rail_response(s1, x, 7.2)
+    dofs, n, dn, _ = model.mesh.interpolation(x)
+    w = (n * s1.u[dofs]).sum(axis=1)
+    v = (n * s1.v[dofs]).sum(axis=1) + 7.2 * (dn * s1.u[dofs]).sum(axis=1)
+    np.testing.assert_allclose(rail.w_m, w, rtol=1e-12, atol=1e-18)
+    np.testing.assert_allclose(rail.v_m_s, v, rtol=1e-12, atol=1e-18)
+
+
 _GOOD = dict(span_m=30.0, mass_per_m_kg_m=3000.0, bending_stiffness_N_m2=1.6e10,
              damping_ratio=0.01, damping_frequency_hz=4.0)
 
