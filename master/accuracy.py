@@ -263,11 +263,27 @@ def read_rows(path: Path) -> list[dict]:
     return rows
 
 
+def require_fmus(fmu_dir, models) -> None:
+    """Raise CosimSetupError naming the folder and file unless the study's FMUs are there."""
+    from vehicle_fmu.variables import FMU_NAMES
+    from .cosim_errors import CosimSetupError
+    from .ssp import BRIDGE_FMU
+    folder = Path(fmu_dir)
+    for name in [BRIDGE_FMU] + [FMU_NAMES[m] for m in models]:
+        if not (folder / f"{name}.fmu").is_file():
+            raise CosimSetupError(f"--fmu-dir {folder}: {name}.fmu is missing (build the FMUs "
+                                  f"with python build.py --out {folder})")
+
+
+def failed_runs(rows: list[dict]) -> list[dict]:
+    """Rows whose run did not produce a result (set-up failures; not unstable couplings)."""
+    return [r for r in rows if str(r.get("status", "")).startswith("failed")]
+
+
 def run_accuracy(output: Path, quick: bool = False, fmu_dir=None, workers: int | None = None
                  ) -> list[dict]:
     """Run the whole study; writes accuracy.csv/.md/.png into ``output``; returns the rows."""
     output = Path(output)
-    output.mkdir(parents=True, exist_ok=True)
     factors = QUICK_FACTORS if quick else FACTORS
     units = [Unit(b, "R" if quick else c, s, m, f, quick)
              for b, c, s in CASES for m in MODELS for f in factors]
@@ -278,6 +294,8 @@ def run_accuracy(output: Path, quick: bool = False, fmu_dir=None, workers: int |
     if fmu_dir is None:  # build once here, not in every worker
         from .fmu_build import ensure_fmus
         fmu_dir = ensure_fmus(None)
+    require_fmus(fmu_dir, MODELS)
+    output.mkdir(parents=True, exist_ok=True)
     start = time.perf_counter()
     args = [(u, None if fmu_dir is None else str(fmu_dir)) for u in units]
     rows: list[dict] = []
@@ -304,9 +322,12 @@ def run_accuracy(output: Path, quick: bool = False, fmu_dir=None, workers: int |
     total = time.perf_counter() - start
     write_csv(rows, output / "accuracy.csv")
     md = markdown_table(rows)
+    failed = failed_runs(rows)
+    incomplete = (f"\n\n**Incomplete: {len(failed)} of {len(rows)} runs failed** (first: "
+                  f"{failed[0]['status']})." if failed else "")
     (output / "accuracy.md").write_text(
         f"# Coupling accuracy ({'quick' if quick else 'full'} run, {workers} workers, "
-        f"{total:.0f} s)\n\nErrors relative to the monolithic solver at the same step; "
+        f"{total:.0f} s){incomplete}\n\nErrors relative to the monolithic solver at the same step; "
         f"implicit schemes at rel_tol {TOLERANCE:g}. 'order' is log2 of the displacement "
         "L2 error ratio between a step and its half.\n\n" + md)
     plot(rows, output / "accuracy.png")
@@ -317,8 +338,15 @@ def run_accuracy(output: Path, quick: bool = False, fmu_dir=None, workers: int |
 def accuracy_main(args) -> int:
     """CLI entry: ``python -m master accuracy -o DIR [--quick]``."""
     start = time.perf_counter()
-    run_accuracy(args.output, quick=args.quick, fmu_dir=getattr(args, "fmu_dir", None),
-                 workers=getattr(args, "workers", None))
+    rows = run_accuracy(args.output, quick=args.quick, fmu_dir=getattr(args, "fmu_dir", None),
+                        workers=getattr(args, "workers", None))
     print(f"wrote {args.output}/accuracy.csv, accuracy.md, accuracy.png "
           f"in {time.perf_counter() - start:.0f} s")
+    failed = failed_runs(rows)
+    if failed:
+        import sys
+        print(f"error: the table is incomplete: {len(failed)} of {len(rows)} runs failed "
+              f"(first: {failed[0]['model']} {failed[0]['algorithm']} on {failed[0]['bridge']}: "
+              f"{failed[0]['status']})", file=sys.stderr)
+        return 1
     return 0

@@ -53,3 +53,28 @@ def test_unstable_explicit_coupling_stops_with_partial_record(tmp_path):
     path = part.write_csv(tmp_path / "run.csv")
     assert path.name == "run.partial.csv" and not (tmp_path / "run.csv").exists()
     assert all(c.closed for c in factory.instances.values())
+
+
+def test_accuracy_refuses_a_folder_without_the_fmus_before_running(tmp_path):
+    from master.accuracy import run_accuracy
+    from master.cosim_errors import CosimSetupError
+    with pytest.raises(CosimSetupError, match="Bridge.fmu is missing"):
+        run_accuracy(tmp_path / "out", quick=True, fmu_dir=tmp_path / "empty", workers=1)
+    assert not (tmp_path / "out").exists()
+
+
+def test_accuracy_with_failed_runs_is_reported_incomplete(tmp_path, monkeypatch, capsys):
+    import argparse
+    import master.accuracy as acc
+    rows = [dict(bridge="KO30", model="tmo", algorithm="iqn-ils", status="ok"),
+            dict(bridge="KO30", model="tmo", algorithm="newton", status="unstable (error 2)"),
+            dict(bridge="Radunia", model="mm", algorithm="aitken",
+                 status="failed: no Bridge.fmu in /x")]
+    assert acc.failed_runs(rows) == rows[2:]          # unstable is a result, failed is not
+    monkeypatch.setattr(acc, "run_accuracy", lambda *a, **k: rows)
+    args = argparse.Namespace(output=tmp_path, quick=True, fmu_dir=None, workers=1)
+    assert acc.accuracy_main(args) == 1
+    err = capsys.readouterr().err
+    assert "incomplete: 1 of 3 runs failed" in err and "mm aitken on Radunia" in err
+    monkeypatch.setattr(acc, "run_accuracy", lambda *a, **k: rows[:2])
+    assert acc.accuracy_main(args) == 0
