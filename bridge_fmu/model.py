@@ -7,8 +7,9 @@ Equation of motion (reduced DOFs, positive downward)::
 integrated by Newmark's method (average acceleration by default).  The
 effective matrix K + a0·M + a1·C is symmetric positive definite and banded
 (half-bandwidth 3); it is Cholesky-factorised once with LAPACK ``dpbtrf`` and
-every step costs two sparse products and one banded solve, i.e. work linear
-in the number of elements.
+every step costs two banded products and one banded solve, i.e. work linear
+in the number of elements.  A step repeated from the same state (an implicit
+coupling's next pass) reuses the products and costs the load and the solve.
 
 Step convention: :meth:`BridgeModel.step` takes the load at the *end* of the
 step, f(t + h), as Newmark's scheme does; the FMU documents the same for its
