@@ -3,8 +3,10 @@
 :class:`TableSlave` is a pythonfmu slave whose variables come from an
 interface table (each package's ``variables.py``).  It registers them, moves
 the real inputs and outputs through one buffer ``_io``, latches failures and
-runs the FMI life cycle.  A subclass supplies the model: ``_accessors``,
-``_initialise``, ``_refresh_initial_outputs`` and ``_advance``.
+runs the FMI life cycle; a subclass supplies the model through the abstract
+hooks (``_io_accessors``, ``_configure``, ``_build_model``, ``_initialise``,
+``_refresh_initial_outputs``, ``_advance``, ``_state_fields``,
+``_restore_fields``).
 :func:`encode_state` and :func:`decode_state` serialise FMU states bit-exactly.
 
 Error handling: pythonfmu 0.7.0 turns a Python exception into fmi2Fatal and
@@ -24,6 +26,7 @@ from __future__ import annotations
 import base64
 import json
 import math
+from abc import abstractmethod
 
 import numpy as np
 from pythonfmu.enums import Fmi2Causality, Fmi2Initial, Fmi2Status, Fmi2Variability
@@ -95,9 +98,9 @@ class TableSlave(Fmi2Slave):
             return (lambda: self._par[name]), self._parameter_setter(name)
         return self._io_accessors(var)
 
+    @abstractmethod
     def _io_accessors(self, var):
         """(getter, setter) of an input or output of the model."""
-        raise NotImplementedError
 
     def _refuser(self, name, why):
         return lambda value: self._fail(f"{name} {why} and cannot be set (value {value!r})")
@@ -284,37 +287,37 @@ class TableSlave(Fmi2Slave):
                                    f"FMU time {self._time!r} s")
 
     # -- model hooks ------------------------------------------------------------
+    @abstractmethod
     def _build_model(self, step_s: float):
         """The model of the current configuration for communication step ``step_s`` [s]."""
-        raise NotImplementedError
 
+    @abstractmethod
     def _configure(self) -> None:
         """Validate the parameters ``_par`` and (re)build the models; sets ``_config``."""
-        raise NotImplementedError
 
+    @abstractmethod
     def _state_fields(self) -> dict:
         """The model's own entries of an FMU state."""
-        raise NotImplementedError
 
     def _state_identity_problem(self, state) -> str:
         """Why ``state`` (of the right format) belongs to another kind of instance, or ""."""
         return ""
 
+    @abstractmethod
     def _restore_fields(self, state) -> None:
         """Take the model's own entries of ``state`` back."""
-        raise NotImplementedError
 
+    @abstractmethod
     def _initialise(self) -> None:
         """Leave initialisation: validate, build the model, publish the initial outputs."""
-        raise NotImplementedError
 
+    @abstractmethod
     def _refresh_initial_outputs(self) -> None:
         """Initialisation mode: outputs for the current parameters and inputs."""
-        raise NotImplementedError
 
+    @abstractmethod
     def _advance(self, t: float, h: float) -> None:
         """One doStep from ``t`` [s] over ``h`` [s]; raise ``model_error`` to refuse it."""
-        raise NotImplementedError
 
 
 def state_envelope_problem(state, state_format: str) -> str:
