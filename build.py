@@ -17,9 +17,10 @@ How an FMU is made (pythonfmu 0.7.0):
   of a unique name subclasses its slave class, so that several FMUs live in
   one Python process without sharing a module name (pythonfmu imports the
   entry script by file stem, with ``resources/`` on ``sys.path``);
-* the FMI plumbing both FMUs share (``bridge_fmu/fmi_slave.py``, one source)
-  is copied into each bundled package, replacing the car package's stub that
-  re-exports it in the source tree (``SHARED_MODULES``);
+* the FMI plumbing both FMUs share (``bridge_fmu/fmi_slave.py`` and
+  ``fmi_table.py``, one source) is copied into each bundled package,
+  replacing the car package's stubs that re-export it in the source tree
+  (``SHARED_MODULES``);
 * ``resources/requirements.txt`` pins numpy and scipy (``pythonfmu deploy``);
 * modelDescription.xml is completed from the interface tables
   (``bridge_fmu/variables.py``, ``vehicle_fmu/variables.py``): units and
@@ -52,8 +53,8 @@ LOAD_MODELS = ("mf", "mm", "smo", "tmo")
 SSP_SCENARIOS = (("KO30", "RSSR", 26.0), ("Radunia", "RSR", 49.0))  # preset, train, km/h
 RUNTIME_REQUIREMENTS = ("numpy", "scipy")
 # Modules with one source that every FMU bundles in its own package, in place of the
-# package's re-exporting stub (vehicle_fmu/fmi_slave.py re-exports bridge_fmu's).
-SHARED_MODULES = (ROOT / "bridge_fmu" / "fmi_slave.py",)
+# package's re-exporting stub (vehicle_fmu/fmi_*.py re-export bridge_fmu's).
+SHARED_MODULES = (ROOT / "bridge_fmu" / "fmi_slave.py", ROOT / "bridge_fmu" / "fmi_table.py")
 STATUS_VALUE_REFERENCE = 0
 
 

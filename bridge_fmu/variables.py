@@ -17,8 +17,7 @@ unique to the FMU.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
-
+from .fmi_table import FmiVariable, check_units
 from .parameters import PRESETS
 
 # SI base-unit exponents of every unit used below (FMI 2.0 <BaseUnit> attributes).
@@ -35,40 +34,6 @@ UNITS: dict[str, dict[str, int]] = {
 }
 
 STATUS_NAME = "status.error"  # value reference 0: the C status shim of build.py reads it
-
-
-@dataclass(frozen=True)
-class FmiVariable:
-    """One FMI 2.0 scalar variable.
-
-    ``kind`` (Real | Integer | Boolean), ``causality``, ``variability`` and
-    ``initial`` use the FMI 2.0 spellings; ``unit`` is a key of :data:`UNITS`
-    (Reals only, FMI 2.0 gives Integer and Boolean no unit); ``start`` is
-    given exactly for parameters and inputs, where the standard requires one.
-    ``group`` and ``index`` tell the FMU where the value lives (``index`` is
-    0-based for ports).
-    """
-
-    name: str
-    kind: str
-    causality: str
-    variability: str
-    description: str
-    unit: str | None = None
-    start: float | int | bool | None = None
-    initial: str | None = None
-    group: str = ""
-    index: int = 0
-
-    def __post_init__(self):
-        needs_start = self.causality in ("parameter", "input")
-        if needs_start == (self.start is None):
-            raise ValueError(f"FMI variable {self.name}: start must be given exactly "
-                             "for parameters and inputs")
-        if (self.kind == "Real") != (self.unit is not None):
-            raise ValueError(f"FMI variable {self.name}: Reals need a unit, others have none")
-        if self.unit is not None and self.unit not in UNITS:
-            raise ValueError(f"FMI variable {self.name}: unit {self.unit!r} is not in UNITS")
 
 
 DEFAULT_PRESET = "KO30"
@@ -195,4 +160,4 @@ def bridge_variables(n_ports: int) -> tuple[FmiVariable, ...]:
                 f"{prefix}.{q}", "Real", "output", "continuous",
                 f"{what} of the span {where} [{unit}], positive downward.",
                 unit, group=group, index=j))
-    return tuple(out)
+    return check_units(out, UNITS)

@@ -121,13 +121,13 @@ def test_fmus_bundle_no_model_module_of_the_same_name(built_fmus):
 
 def test_shared_fmi_plumbing_is_bundled_whole_and_no_fmu_imports_the_source_tree(built_fmus):
     import re
-    shared = (build.ROOT / "bridge_fmu" / "fmi_slave.py").read_bytes()
+    assert {p.name for p in build.SHARED_MODULES} == {"fmi_slave.py", "fmi_table.py"}
     absolute = re.compile(rb"^\s*(from|import)\s+(bridge_fmu|vehicle_fmu|master)\b", re.M)
     for name in FMUS:
         with zipfile.ZipFile(built_fmus / f"{name}.fmu") as zf:
             package = zf.read("resources/slavemodule.txt").decode().strip().removesuffix("_slave")
-            # the real module, not the car package's re-exporting stub
-            assert zf.read(f"resources/{package}/fmi_slave.py") == shared, name
+            for shared in build.SHARED_MODULES:   # the real module, not the car package's stub
+                assert zf.read(f"resources/{package}/{shared.name}") == shared.read_bytes(), name
             for entry in zf.namelist():
                 if entry.startswith(f"resources/{package}/") and entry.endswith(".py"):
                     assert not absolute.search(zf.read(entry)), f"{name}: {entry}"

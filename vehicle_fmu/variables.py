@@ -19,8 +19,7 @@ unique to each FMU.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
-
+from .fmi_table import FmiVariable, check_units
 from .cars import WHEELSETS_PER_CAR, en57_car
 
 FMU_NAMES = {"mf": "MovingForce", "mm": "MovingMass",
@@ -76,39 +75,6 @@ MODEL_CAR_FIELDS = {
 DEFAULT_CAR = "R"
 DEFAULT_SPEED_M_S = 26.0 / 3.6
 DEFAULT_APPROACH_M = 10.0
-
-
-@dataclass(frozen=True)
-class FmiVariable:
-    """One FMI 2.0 scalar variable.
-
-    ``kind`` (Real | Integer | Boolean), ``causality``, ``variability`` and
-    ``initial`` use the FMI 2.0 spellings; ``unit`` is a key of :data:`UNITS`
-    (Reals only); ``start`` is given exactly for parameters and inputs.
-    ``group`` and ``index`` tell the FMU where the value lives (``index`` is
-    0-based for ports; for DOF outputs it is wheelset·n_dof + dof).
-    """
-
-    name: str
-    kind: str
-    causality: str
-    variability: str
-    description: str
-    unit: str | None = None
-    start: float | int | bool | None = None
-    initial: str | None = None
-    group: str = ""
-    index: int = 0
-
-    def __post_init__(self):
-        needs_start = self.causality in ("parameter", "input")
-        if needs_start == (self.start is None):
-            raise ValueError(f"FMI variable {self.name}: start must be given exactly "
-                             "for parameters and inputs")
-        if (self.kind == "Real") != (self.unit is not None):
-            raise ValueError(f"FMI variable {self.name}: Reals need a unit, others have none")
-        if self.unit is not None and self.unit not in UNITS:
-            raise ValueError(f"FMI variable {self.name}: unit {self.unit!r} is not in UNITS")
 
 
 def _par(name, unit, start, description):
@@ -191,4 +157,4 @@ def vehicle_variables(model: str) -> tuple[FmiVariable, ...]:
                 f"wheelset[{k}].{dof}.a", "Real", "output", "continuous",
                 f"Acceleration of the {dof} mass of wheelset {k} [m/s2], positive downward.",
                 "m/s2", group="a", index=i * len(dofs) + j))
-    return tuple(out)
+    return check_units(out, UNITS)
