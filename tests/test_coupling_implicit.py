@@ -126,3 +126,37 @@ def test_components_with_unchanged_inputs_are_not_stepped_again(coupling):
     for col in full.columns:
         np.testing.assert_array_equal(skipped[col], full[col], err_msg=col)
     assert stats["component_steps"] + stats["unchanged_steps"] == stats_full["component_steps"]
+
+
+def test_qr2_filter_drops_columns_in_priority_order_against_the_kept_ones():
+    from master.coupling.iqn_ils import qr2_filter
+    rng = np.random.default_rng(7)
+    a, b, c = rng.standard_normal((3, 12))
+    # Column 1 is almost column 0: dropped.  Column 2 = b is then tested against column 0
+    # alone and kept (a one-shot test against 0 and 1 would drop it too).  Column 3 is
+    # zero and column 4 not finite: dropped.  Column 5 is independent: kept.
+    V = np.column_stack([a, a + 1e-4 * b, b, np.zeros(12), np.full(12, np.nan), c])
+    keep, qr = qr2_filter(np.asfortranarray(V), 1e-2)
+    assert keep == [0, 2, 5]
+    rhs = rng.standard_normal(12)
+    expected = np.linalg.lstsq(V[:, keep], rhs, rcond=None)[0]
+    np.testing.assert_allclose(qr.lstsq(rhs), expected, rtol=1e-10)
+    assert qr2_filter(np.zeros((12, 2), order="F"), 1e-2) == ([], None)
+
+
+def test_iqn_column_bookkeeping_follows_the_time_windows():
+    from collections import deque
+    from master.coupling.iqn_ils import IqnIlsCoupling
+    iqn = IqnIlsCoupling()
+    m = 4
+    iqn._V, iqn._W, iqn._Vs = (np.zeros((m, 6), order="F") for _ in range(3))
+    iqn._window_cols = deque([2, 1, 3])     # newest window first; 6 columns in all
+    iqn._n = 6
+    iqn._V[:, :6] = np.arange(6.0)          # column j holds j
+    iqn._W[:, :6] = 10 + np.arange(6.0)
+    iqn._keep_columns([0, 2, 3, 5])         # drop one of the newest and one of the oldest
+    assert list(iqn._window_cols) == [1, 1, 2] and iqn._n == 4
+    assert iqn._V[0, :4].tolist() == [0, 2, 3, 5] and iqn._W[0, :4].tolist() == [10, 12, 13, 15]
+    assert iqn.filtered_columns == 2
+    iqn._pop_window()                        # the oldest window leaves with its columns
+    assert list(iqn._window_cols) == [1, 1] and iqn._n == 2

@@ -20,7 +20,9 @@ step) the update is constant under-relaxation x + ω₀·r.
 from __future__ import annotations
 
 import logging
+from bisect import bisect_right
 from collections import deque
+from itertools import accumulate
 
 import numpy as np
 from scipy.linalg.lapack import dgeqrf, dormqr, dtrtrs
@@ -73,14 +75,20 @@ def qr2_filter(V: np.ndarray, limit: float):
     part's norm is |R_jj|, so the test costs one QR per dropped column.
     """
     norms = np.sqrt(np.einsum("ij,ij->j", V, V))
-    keep = np.flatnonzero((norms > 0) & np.isfinite(norms)).tolist()
-    while keep:
-        qr = HouseholderQR(V[:, keep] if len(keep) < V.shape[1] else V)
-        bad = np.flatnonzero(np.abs(qr.r_diagonal()) < limit * norms[keep])
-        if bad.size == 0:
-            return keep, qr
-        del keep[int(bad[0])]
-    return keep, None
+    usable = (norms > 0) & (norms < np.inf)
+    keep = np.arange(V.shape[1]) if usable.all() else np.flatnonzero(usable)
+    A, thresholds = (V, limit * norms) if keep.size == V.shape[1] else \
+        (V[:, keep], limit * norms[keep])
+    while keep.size:
+        qr = HouseholderQR(A)
+        bad = np.abs(qr.r_diagonal()) < thresholds
+        if not bad.any():
+            return keep.tolist(), qr
+        j = int(bad.argmax())                     # the first column to fail
+        keep = np.concatenate((keep[:j], keep[j + 1:]))
+        thresholds = np.concatenate((thresholds[:j], thresholds[j + 1:]))
+        A = V[:, keep]
+    return [], None
 
 
 def qr1_filter(V: np.ndarray, limit: float):
@@ -171,12 +179,12 @@ class IqnIlsCoupling(ImplicitCoupling):
         self._window_cols.appendleft(0)
         self._prev = None
 
-    def _add_column(self, x, xt) -> None:
-        r = xt - x
+    def _add_column(self, r, xt) -> None:
+        """Columns from residual ``r`` = x̃ − x and ``xt`` = x̃ against the previous iterate."""
         if self._prev is not None:
             r_prev, xt_prev = self._prev
             dr = r - r_prev
-            if np.any(dr != 0):
+            if dr.any():
                 if self._n >= self._V.shape[1]:
                     self._drop_oldest()
                 n = self._n
@@ -197,8 +205,8 @@ class IqnIlsCoupling(ImplicitCoupling):
             self._window_cols.pop()
 
     def next_iterate(self, x, xt, iteration, t, h):
-        self._add_column(x, xt)
         r = xt - x
+        self._add_column(r, xt)
         n = self._n
         if n == 0:
             return x + self.initial_relaxation * r
@@ -219,14 +227,10 @@ class IqnIlsCoupling(ImplicitCoupling):
 
     def _keep_columns(self, keep: list[int]) -> None:
         """Keep only columns ``keep`` (ascending, 0 = newest); the per-window counts follow."""
-        kept = set(keep)
+        ends = list(accumulate(self._window_cols))   # column j belongs to window bisect(ends, j)
         counts = list(self._window_cols)
-        j = 0
-        for wi, count in enumerate(self._window_cols):
-            for _ in range(count):
-                if j not in kept:
-                    counts[wi] -= 1
-                j += 1
+        for j in sorted(set(range(self._n)) - set(keep)):
+            counts[bisect_right(ends, j)] -= 1
         self._window_cols = deque(counts)
         self.filtered_columns += self._n - len(keep)
         idx = np.array(keep, dtype=np.intp)
@@ -236,7 +240,7 @@ class IqnIlsCoupling(ImplicitCoupling):
 
     def end_window(self, x, xt, iterations) -> None:
         if iterations > 1:
-            self._add_column(x, xt)
+            self._add_column(xt - x, xt)
         if self._window_cols and self._window_cols[0] == 0:
             self._window_cols.popleft()  # a step without columns does not count as reused
         # Finished steps kept; with no reuse the last one serves the next step's first
