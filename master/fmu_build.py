@@ -58,9 +58,10 @@ def ensure_fmus(fmu_dir: Path | str | None = None) -> Path:
     with open(fmu_dir / ".build.lock", "w") as lock:
         try:
             import fcntl
+        except ImportError:                    # no fcntl (Windows): no lock, one build at a time
+            fcntl = None
+        if fcntl is not None:
             fcntl.flock(lock, fcntl.LOCK_EX)   # released when the file closes
-        except ImportError:                    # no fcntl: no lock (one process at a time)
-            pass
         if fmus_are_current(fmu_dir):          # another process built them meanwhile
             return fmu_dir
         return _build(fmu_dir)
