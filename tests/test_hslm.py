@@ -156,7 +156,8 @@ def test_design_sweep_with_en_damping_records_it(tmp_path):
 
 @pytest.mark.parametrize("extra, message", [
     (["--models", "tmo"], "--models"),
-    (["--solver", "cosim"], "--solver"),
+    (["--solver", "cosim", "--models", "smo"], "--models"),
+    (["--solver", "cosim", "--coupling", "iqn"], "--coupling"),
     (["--line-speed-kmh", "100"], "--speed-min-kmh"),
     ([], "--line-speed-kmh"),
 ])

@@ -34,9 +34,11 @@ Vertical quantities positive downward; speeds km/h in tables, m/s inside.
 """
 from __future__ import annotations
 
+import csv
 import functools
 import logging
 import math
+import os
 import time
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -45,8 +47,8 @@ import numpy as np
 
 from ..errors import ScenarioError
 from ..scenario import Scenario
-from .sweep import (EN1990_LIMIT_BALLASTED_M_S2, EN1990_LIMIT_DIRECT_FASTENING_M_S2, SweepRun,
-                    _speed_text, join_values, run_sweep, sensor_peaks)
+from .sweep import (EN1990_LIMIT_BALLASTED_M_S2, EN1990_LIMIT_DIRECT_FASTENING_M_S2, ResultTable,
+                    SweepRun, _speed_text, check_coupling, join_values, run_sweep, sensor_peaks)
 
 log = logging.getLogger(__name__)
 
@@ -71,11 +73,16 @@ EN_DAMPING_TABLE_6_6 = {
 }
 EN_DAMPING_TYPES = tuple(EN_DAMPING_TABLE_6_6)
 
-COLUMNS = ("span", "train", "speed_kmh", "damping", "damping_ratio", "f1_hz", "cutoff_hz",
-           "max_displacement_m", "peak_acceleration_m_s2", "dynamic_amplification",
-           "sensor_x_m", "sensor_max_displacement_m", "sensor_peak_acceleration_m_s2",
-           "run_time_s", "status", "error")
-KEY_COLUMNS = ("span", "train", "speed_kmh", "damping")
+SOLVERS = ("monolithic", "cosim")
+DEFAULT_COUPLING = "iqn-ils"
+COLUMNS = ("span", "train", "speed_kmh", "damping", "solver", "coupling", "damping_ratio",
+           "f1_hz", "cutoff_hz", "max_displacement_m", "peak_acceleration_m_s2",
+           "dynamic_amplification", "sensor_x_m", "sensor_max_displacement_m",
+           "sensor_peak_acceleration_m_s2", "run_time_s", "status", "error")
+# monolithic and co-simulated rows of the same span, train, speed and damping are two rows
+KEY_COLUMNS = ("span", "train", "speed_kmh", "damping", "solver", "coupling")
+# the table's header before it recorded the solver: every row of such a table is monolithic
+LEGACY_COLUMNS = tuple(c for c in COLUMNS if c not in ("solver", "coupling"))
 TABLE_NAME = "design_trains.csv"
 ORDERS = (1, 2, 3, 4)   # resonance orders i of v_i = f1·D/i marked
 
@@ -144,15 +151,38 @@ def expand_trains(text: str) -> list[str]:
 
 @dataclass(frozen=True)
 class DesignRun:
-    """One moving-force passage of a design sweep; ``damping`` a Table 6.6 type or ""."""
+    """One moving-force passage of a design sweep; ``damping`` a Table 6.6 type or "".
+
+    ``solver``: ``monolithic`` (the reference, ``coupling`` "") or ``cosim`` (the FMUs
+    through :func:`master.cosim.run.run_cosim` with the coupling algorithm ``coupling``,
+    default :data:`DEFAULT_COUPLING`).
+    """
 
     span: str
     train: str
     speed_kmh: float
     damping: str = ""
+    solver: str = "monolithic"
+    coupling: str = ""
+
+    def __post_init__(self):
+        if self.solver not in SOLVERS:
+            raise ScenarioError("sweep --solver", self.solver,
+                                f"is not a solver of the design sweep (known: {', '.join(SOLVERS)})")
+        if self.solver == "monolithic" and self.coupling:
+            raise ScenarioError("design run coupling", self.coupling,
+                                "applies to co-simulation only: a monolithic run has none")
+        if self.solver == "cosim":
+            object.__setattr__(self, "coupling", check_coupling(self.coupling or DEFAULT_COUPLING))
 
     @property
     def key(self) -> tuple:
+        return (self.span, self.train, _speed_text(self.speed_kmh), self.damping, self.solver,
+                self.coupling)
+
+    @property
+    def pair_key(self) -> tuple:
+        """What a co-simulated run and its monolithic reference share."""
         return (self.span, self.train, _speed_text(self.speed_kmh), self.damping)
 
     def scenario(self) -> Scenario:
@@ -194,18 +224,26 @@ def design_cutoff_hz(frequencies_hz) -> float:
 
 
 def execute_design_run(run: DesignRun, fmu_dir: str | None = None) -> dict:
-    """One passage's table row (:data:`COLUMNS`); an exception becomes a failed row."""
+    """One passage's table row (:data:`COLUMNS`); an exception becomes a failed row.
+
+    ``fmu_dir``: the built FMUs of a co-simulated run (None: the default folder,
+    :func:`master.cosim.fmus.ensure_fmus`); a monolithic run ignores it.
+    """
     from ..analysis import quasi_static_displacement
-    from ..reference.monolithic import run_monolithic
 
     start = time.perf_counter()
     row = dict(span=run.span, train=run.train, speed_kmh=_speed_text(run.speed_kmh),
-               damping=run.damping)
+               damping=run.damping, solver=run.solver, coupling=run.coupling)
     try:
         sc = run.scenario()
         freqs = design_frequencies_hz(sc)
         cutoff = design_cutoff_hz(freqs)
-        result = run_monolithic(sc, progress=False)
+        if run.solver == "cosim":
+            from ..cosim.run import run_cosim
+            result = run_cosim(sc, coupling=run.coupling, fmu_dir=fmu_dir, progress=False)
+        else:
+            from ..reference.monolithic import run_monolithic
+            result = run_monolithic(sc, progress=False)
         max_disp, peak_acc = sensor_peaks(sc, result, cutoff)
         qs = float(np.max(quasi_static_displacement(sc, result.time_s)))
         row.update(damping_ratio=f"{sc.bridge.damping_ratio:.9g}", f1_hz=f"{freqs[0]:.9g}",
@@ -223,8 +261,133 @@ def execute_design_run(run: DesignRun, fmu_dir: str | None = None) -> dict:
     return row
 
 
-def design_runs(spans, trains, speeds_kmh, damping: str = "") -> list[DesignRun]:
-    return [DesignRun(s, tr, v, damping) for s in spans for tr in trains for v in speeds_kmh]
+def design_runs(spans, trains, speeds_kmh, damping: str = "", solver: str = "monolithic",
+                coupling: str = "") -> list[DesignRun]:
+    """Every span × train × speed with one solver (``coupling`` for ``cosim`` only)."""
+    return [DesignRun(s, tr, v, damping, solver, coupling)
+            for s in spans for tr in trains for v in speeds_kmh]
+
+
+def row_solver(row: dict) -> str:
+    """The solver of a table row (``monolithic`` for a row of a table written without one)."""
+    return row.get("solver") or "monolithic"
+
+
+def primary_solver(rows: list[dict]) -> str:
+    """The solver a report is about: ``cosim`` if any row is co-simulated (the monolithic
+    rows beside it are its reference), else ``monolithic``."""
+    return "cosim" if any(row_solver(r) == "cosim" for r in rows) else "monolithic"
+
+
+def solver_text(rows: list[dict], solver: str) -> str:
+    """A sentence saying which solver produced ``rows``' numbers."""
+    if solver != "cosim":
+        return ("Solver: the monolithic reference (span and moving forces stepped as one "
+                "system, master/reference/monolithic.py).")
+    couplings = sorted({r["coupling"] for r in rows if row_solver(r) == "cosim"})
+    return ("Solver: co-simulation of the FMUs (Bridge.fmu and AxleLoads.fmu for an axle-list "
+            f"train, one FMU per car for car letters), coupling {', '.join(couplings)}; every "
+            "number below is co-simulated, the monolithic reference ran beside each run for the "
+            "comparison at the end of each span.")
+
+
+@dataclass(frozen=True)
+class SolverDifference:
+    """Co-simulated rows of one span against their monolithic references.
+
+    ``acceleration`` and ``displacement``: the largest relative difference
+    |cosim − monolithic| / |monolithic| of the peak deck acceleration and of the max
+    displacement over every paired row and every sensor, ``*_at`` (train, speed [km/h])
+    where; ``pairs`` the rows compared, ``unpaired`` co-simulated rows without an ok
+    reference (or failed themselves).
+    """
+
+    pairs: int
+    unpaired: int
+    acceleration: float
+    acceleration_at: tuple[str, float] | None
+    displacement: float
+    displacement_at: tuple[str, float] | None
+
+
+def _relative_difference(cosim: str, reference: str) -> float:
+    c = np.array([float(v) for v in cosim.split(";")])
+    m = np.array([float(v) for v in reference.split(";")])
+    if c.shape != m.shape:
+        return math.inf
+    diff = np.abs(c - m)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        rel = np.where(diff == 0.0, 0.0, diff / np.abs(m))
+    return float(np.max(rel))
+
+
+def solver_differences(rows: list[dict]) -> dict[str, SolverDifference]:
+    """Per span with co-simulated rows: :class:`SolverDifference` against the monolithic rows
+    of the same span, train, speed and damping."""
+    def pair(r):
+        return (r["span"], r["train"], r["speed_kmh"], r["damping"])
+
+    reference = {pair(r): r for r in rows
+                 if row_solver(r) == "monolithic" and r["status"] == "ok"}
+    out = {}
+    for span in dict.fromkeys(r["span"] for r in rows if row_solver(r) == "cosim"):
+        cosim = [r for r in rows if r["span"] == span and row_solver(r) == "cosim"]
+        pairs = [(r, reference[pair(r)]) for r in cosim
+                 if r["status"] == "ok" and pair(r) in reference]
+        worst = {}
+        for column in ("sensor_peak_acceleration_m_s2", "sensor_max_displacement_m"):
+            best = (0.0, None)
+            for c, m in pairs:
+                d = _relative_difference(c[column], m[column])
+                if best[1] is None or d > best[0]:
+                    best = (d, (c["train"], float(c["speed_kmh"])))
+            worst[column] = best if pairs else (math.nan, None)
+        (acc, acc_at), (disp, disp_at) = (worst["sensor_peak_acceleration_m_s2"],
+                                          worst["sensor_max_displacement_m"])
+        out[span] = SolverDifference(len(pairs), len(cosim) - len(pairs), acc, acc_at,
+                                     disp, disp_at)
+    return out
+
+
+def comparison_line(diff: SolverDifference) -> str:
+    """The report's line of a span's co-simulation against the monolithic reference."""
+    if not diff.pairs:
+        return (f"Co-simulation against the monolithic reference: no pair to compare "
+                f"({diff.unpaired} co-simulated rows without an ok reference).")
+    def value(rel, where):
+        if rel == 0.0:
+            return "0 (equal in the table's 9 significant digits)"
+        return f"{rel:.2e} ({where[0]}, {where[1]:g} km/h)"
+    return (f"Co-simulation against the monolithic reference ({diff.pairs} runs paired"
+            + (f", {diff.unpaired} not" if diff.unpaired else "") + ", every sensor): max "
+            f"relative difference of the peak deck acceleration "
+            f"{value(diff.acceleration, diff.acceleration_at)}, of the max displacement "
+            f"{value(diff.displacement, diff.displacement_at)}.")
+
+
+def upgrade_legacy_table(path: Path) -> int | None:
+    """Rewrite a design table written before it recorded the solver (header
+    :data:`LEGACY_COLUMNS`) with ``solver = monolithic`` and an empty ``coupling`` on every
+    row (the design sweep ran the monolithic reference only then); returns the rows kept,
+    or None when ``path`` is not such a table (missing, current, or foreign: the sweep's
+    :class:`~master.studies.sweep.ResultTable` refuses a foreign header naming the file).
+    The new table is written beside it and moved over it, so an interruption loses nothing.
+    """
+    path = Path(path)
+    if not path.is_file():
+        return None
+    with path.open(newline="") as fh:
+        reader = csv.DictReader(fh)
+        if reader.fieldnames is None or tuple(reader.fieldnames) != LEGACY_COLUMNS:
+            return None
+        rows = [dict(r, solver="monolithic", coupling="") for r in reader
+                if None not in r.values() and r.get("status") in ("ok", "failed")]
+    new = path.with_name(path.name + ".upgrade")
+    ResultTable(new, COLUMNS).rewrite(rows)
+    os.replace(new, path)
+    log.warning("%s was written before the design table recorded the solver: its %d rows are "
+                "monolithic and kept as such (solver column added)", path, len(rows))
+    return len(rows)
 
 
 @dataclass(frozen=True)
@@ -260,10 +423,19 @@ def envelope(rows: list[dict], column: str) -> tuple[np.ndarray, np.ndarray, lis
 
 
 def design_report(rows: list[dict], track: str, line_speed_kmh: float | None,
-                  damping: str) -> str:
-    """Markdown: per span, the governing train and speed, the limit, each train's maxima."""
+                  damping: str, solver: str | None = None) -> str:
+    """Markdown: per span, the governing train and speed, the limit, each train's maxima.
+
+    Every number is from the rows of ``solver`` (None: :func:`primary_solver`); with
+    co-simulated rows each span ends with its :func:`comparison_line` against the
+    monolithic rows of the same runs.
+    """
     limit = LIMITS_M_S2[track]
+    solver = solver or primary_solver(rows)
+    differences = solver_differences(rows) if solver == "cosim" else {}
+    rows = [r for r in rows if row_solver(r) == solver]
     lines = ["# Design-train sweep (EN 1991-2 6.4.6, EN 1990 A2.4.4.2.1)", "",
+             solver_text(rows, solver), "",
              "Moving forces; vertical quantities positive downward.  Peak deck acceleration: "
              "zero-phase 4th-order Butterworth low-pass (forward and backward) at "
              "max(30 Hz, 1.5·f1, f3) (EN 1990 A2.4.4.2.1(4)P, EN 1991-2 6.4.6.5(3)), peak over "
@@ -283,6 +455,8 @@ def design_report(rows: list[dict], track: str, line_speed_kmh: float | None,
         lines += [f"## {Path(span).stem}", ""]
         if not ok:
             lines += [f"All {len(group)} runs failed; first error: {group[0]['error']}", ""]
+            if span in differences:
+                lines += [comparison_line(differences[span]), ""]
             continue
         f1, cutoff, zeta = (float(ok[0][k]) for k in ("f1_hz", "cutoff_hz", "damping_ratio"))
         h = DesignRun(span, ok[0]["train"], float(ok[0]["speed_kmh"])).scenario().time_step_s
@@ -311,6 +485,8 @@ def design_report(rows: list[dict], track: str, line_speed_kmh: float | None,
             lines.append(f"| {train} | {D if D else '–'} | {res} | {a.value:.4g} | "
                          f"{a.speed_kmh:g} | {1e3 * d.value:.4g} | {d.speed_kmh:g} |")
         lines.append("")
+        if span in differences:
+            lines += [comparison_line(differences[span]), ""]
     return "\n".join(lines)
 
 
@@ -322,12 +498,18 @@ def _regular_length(train: str) -> float | None:
         return None
 
 
-def write_design_figures(rows: list[dict], out_dir: Path, track: str) -> list[Path]:
-    """One figure per span: envelopes and every train's curve of acceleration and displacement."""
+def write_design_figures(rows: list[dict], out_dir: Path, track: str,
+                         solver: str | None = None) -> list[Path]:
+    """One figure per span: envelopes and every train's curve of acceleration and displacement,
+    from the rows of ``solver`` (None: :func:`primary_solver`), named in the title."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    solver = solver or primary_solver(rows)
+    rows = [r for r in rows if row_solver(r) == solver]
+    by = ("monolithic reference" if solver == "monolithic" else
+          "co-simulation, " + ", ".join(sorted({r["coupling"] for r in rows})))
     out_dir.mkdir(parents=True, exist_ok=True)
     paths = []
     for span in dict.fromkeys(r["span"] for r in rows):
@@ -370,7 +552,7 @@ def write_design_figures(rows: list[dict], out_dir: Path, track: str) -> list[Pa
         ax_d.set_ylabel("max deck displacement [mm]\n(downward)")
         ax_d.set_xlabel("speed [km/h]   (▼ on the upper axis: resonance speeds f1·D/i of each "
                         "train, i = 1..4)")
-        ax_a.set_title(f"{Path(span).stem}: design trains, f1 = {f1:.3g} Hz, ζ = "
+        ax_a.set_title(f"{Path(span).stem}: design trains ({by}), f1 = {f1:.3g} Hz, ζ = "
                        f"{100 * float(ok[0]['damping_ratio']):.3g} %")
         ax_a.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))
         fig.tight_layout()
@@ -388,12 +570,10 @@ def design_sweep_main(args) -> int:
     if args.models is not None and [m.strip() for m in args.models.split(",")] != ["mf"]:
         raise ScenarioError("sweep --models", args.models,
                             "must be mf with --trains: the design trains are moving forces")
-    if args.solver != "monolithic":
+    if args.solver not in SOLVERS:
         raise ScenarioError("sweep --solver", args.solver,
-                            "must be monolithic with --trains: the design-train envelope runs "
-                            "the monolithic reference (one HSLM train co-simulates through "
-                            "AxleLoads.fmu with 'sweep --compositions HSLM-A4 --solver cosim' or "
-                            "'run --solver cosim')")
+                            f"is not a solver of the design sweep (known: {', '.join(SOLVERS)})")
+    coupling = check_coupling(args.coupling) if args.solver == "cosim" else ""
     from .sweep import parse_speeds
     speeds = [] if args.speeds is None else parse_speeds(args.speeds)   # e.g. finer near resonance
     if args.line_speed_kmh is not None:
@@ -403,18 +583,22 @@ def design_sweep_main(args) -> int:
         raise ScenarioError("sweep --line-speed-kmh", None,
                             "is required with --trains (or give --speeds)")
     damping = args.en_damping or ""
-    runs = design_runs(spans, trains, speeds, damping)
+    # co-simulated runs first (the longer ones), then, with cosim, their monolithic references
+    runs = design_runs(spans, trains, speeds, damping, args.solver, coupling)
+    if args.solver == "cosim":
+        runs += design_runs(spans, trains, speeds, damping)
     for span in spans:           # validate every span and train before anything runs
         for train in trains:
             DesignRun(span, train, speeds[-1], damping).check()
     out = Path(args.output)
     start = time.perf_counter()
+    upgrade_legacy_table(out / TABLE_NAME)
     rows = run_sweep(runs, out / TABLE_NAME, workers=args.workers, scheduler=args.scheduler,
-                     retry_failed=args.retry_failed, execute=execute_design_run,
-                     columns=COLUMNS, key_columns=KEY_COLUMNS)
-    report = design_report(rows, args.track, args.line_speed_kmh, damping)
+                     retry_failed=args.retry_failed, fmu_dir=args.fmu_dir,
+                     execute=execute_design_run, columns=COLUMNS, key_columns=KEY_COLUMNS)
+    report = design_report(rows, args.track, args.line_speed_kmh, damping, args.solver)
     (out / "design_trains.md").write_text(report + "\n")
-    figures = write_design_figures(rows, out, args.track)
+    figures = write_design_figures(rows, out, args.track, args.solver)
     failed = sum(r["status"] != "ok" for r in rows)
     print(report)
     print(f"{len(rows)} runs ({failed} failed) in {out / TABLE_NAME}; "

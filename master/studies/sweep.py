@@ -11,7 +11,8 @@ train (HSLM-A1 … A10, a TOML train file; moving forces only).
 
 ``sweep --trains HSLM`` runs the design-train check instead
 (:mod:`.design_trains`), through the same :func:`run_sweep` with its own
-table.
+table.  ``--solver cosim`` co-simulates every run through the FMUs, built
+once before the fan-out (:func:`shared_fmu_dir`).
 """
 from __future__ import annotations
 
@@ -194,9 +195,10 @@ def run_sweep(runs: list[SweepRun], table_path: Path, workers: int = 2,
 
     ``scheduler``: None (a LocalCluster of ``workers`` processes), an address
     of an existing dask cluster (every node must import this project; checked
-    before the table is touched) or ``"serial"``.  ``fmu_dir`` (``--solver
-    cosim``) must be a folder every worker sees; None lets each worker build
-    or reuse the FMUs in its own default folder.
+    before the table is touched) or ``"serial"``.  When a run still to do is
+    co-simulated (``run.solver == "cosim"``) the FMUs are built (or found
+    current) once before the fan-out, by :func:`shared_fmu_dir`, and every
+    run gets that folder.
     """
     from ..fanout import fan_out
     from ..progress import progress_bar
@@ -211,6 +213,8 @@ def run_sweep(runs: list[SweepRun], table_path: Path, workers: int = 2,
     if not todo:
         table.rewrite(list(done.values()))
         return [done[r.key] for r in runs]
+    if any(getattr(r, "solver", "monolithic") == "cosim" for r in todo):
+        fmu_dir = shared_fmu_dir(fmu_dir, scheduler)     # built once, here, not per run
     with fan_out(workers, scheduler) as fan:   # a cluster that cannot run them stops here
         table.rewrite(list(done.values()))
         for finished in progress_bar(fan.as_completed(execute, todo, fmu_dir=fmu_dir),
@@ -221,6 +225,33 @@ def run_sweep(runs: list[SweepRun], table_path: Path, workers: int = 2,
             table.append(row)
             done[tuple(row[k] for k in key_columns)] = row
     return [done[r.key] for r in runs]
+
+
+def shared_fmu_dir(fmu_dir: str | Path | None, scheduler: str | None) -> str | None:
+    """The FMU folder every co-simulated run of a sweep gets, built once before the fan-out.
+
+    On this machine (``scheduler`` None: a LocalCluster, or ``"serial"``) and whenever
+    ``fmu_dir`` is given: :func:`~master.cosim.fmus.ensure_fmus` of ``fmu_dir`` (None: the
+    default folder) here, in the calling process, and that folder; with an existing cluster
+    a given folder must be one every node sees.  On an existing cluster without
+    ``fmu_dir``: None, each node builds or reuses its own default folder (under a lock,
+    once per node), since a folder of this machine may not exist there.
+    """
+    from ..cosim.fmus import ensure_fmus
+    from ..fanout import SERIAL
+    if scheduler is None or scheduler == SERIAL or fmu_dir is not None:
+        return str(ensure_fmus(fmu_dir))
+    return None
+
+
+def check_coupling(name: str) -> str:
+    """``name`` if it is a registered coupling algorithm (:data:`master.cosim.coupling.ALGORITHMS`),
+    else a :class:`ScenarioError` naming it and the known ones."""
+    from ..cosim.coupling import ALGORITHMS
+    if name not in ALGORITHMS:
+        raise ScenarioError("sweep --coupling", name,
+                            f"is not a coupling algorithm (known: {', '.join(ALGORITHMS)})")
+    return name
 
 
 def resonance_speeds_kmh(scenario: Scenario, max_speed_kmh: float, orders=(1, 2, 3, 4)):
@@ -301,6 +332,8 @@ def sweep_main(args) -> int:
     compositions = [c.strip() for c in args.compositions.split(",") if c.strip()]
     models = [m.strip() for m in (args.models or DEFAULT_MODELS).split(",") if m.strip()]
     speeds = parse_speeds(args.speeds or DEFAULT_SPEEDS)
+    if args.solver == "cosim":
+        check_coupling(args.coupling)
     runs = sweep_runs(spans, compositions, models, speeds, args.solver, args.coupling)
     for run in {(r.span, r.composition, r.model): r for r in runs}.values():
         run.scenario()  # validate every span/composition/model before anything runs
@@ -353,9 +386,15 @@ def add_sweep_parser(sub) -> None:
     g.add_argument("--track", choices=tuple(LIMITS_M_S2), default="ballasted",
                    help="EN 1990 A2.4.4.2.1 deck-acceleration limit: ballasted 3.5 m/s², "
                         "direct fastening 5 m/s²")
-    p.add_argument("--solver", choices=("monolithic", "cosim"), default="monolithic")
-    p.add_argument("--coupling", default="iqn-ils", help="with --solver cosim")
-    p.add_argument("--fmu-dir", default=None, help="built FMUs (with --solver cosim)")
+    p.add_argument("--solver", choices=("monolithic", "cosim"), default="monolithic",
+                   help="monolithic reference or co-simulation of the FMUs; with --trains, "
+                        "cosim also runs the monolithic reference beside every run and reports "
+                        "the largest relative difference")
+    p.add_argument("--coupling", default="iqn-ils",
+                   help="co-simulation coupling algorithm (with --solver cosim)")
+    p.add_argument("--fmu-dir", default=None,
+                   help="folder of the built FMUs (with --solver cosim; built there once "
+                        "before the runs if missing or stale; default: see fmus --help)")
     p.add_argument("--workers", type=int, default=2, help="local dask worker processes")
     p.add_argument("--scheduler", default=None,
                    help="an existing dask cluster: scheduler address (tcp://host:port) or "
