@@ -10,6 +10,13 @@ plus overrides in the project's scenario keys (:data:`BRIDGE_OVERRIDES`),
 including a continuous span: ``spans_m``, per-field arrays of EI, mass and
 element counts, per-support stiffnesses ("inf" = rigid).
 
+PROJECT EXTENSION of version 2 (FORMATS.md "Axle-list trains"; strict readers
+of the shared contract refuse such files): a campaign's and a passage's
+train may be an axle list, ``{"preset": "HSLM-A4"}`` or ``{"axles": [{"x_m":
+0.0, "load_N": 170000.0}, ...]}`` (parsed by the scenario's
+:func:`vehicle_fmu.train.train_from_table`); such trains run as moving forces,
+and a campaign does not mix them with EN57 trains.
+
 Reading validates *everything* (JSON keys, presets, sensors, every CSV:
 header, numbers, finiteness, uniform sampling, rate, record length for the
 passage's own train) before anything is returned, so a command that reads a
@@ -40,6 +47,8 @@ from bridge_fmu import BridgeParameters, BridgePreset, bridge_preset
 from bridge_fmu.errors import BridgeError
 from vehicle_fmu import Train
 from vehicle_fmu.errors import VehicleError
+from vehicle_fmu.hslm import HSLM_A_NAMES, is_hslm_name
+from vehicle_fmu.train import train_from_table
 
 from ..errors import VbiError
 
@@ -72,6 +81,10 @@ PER_SUPPORT_OVERRIDES = ("support_stiffness_N_per_m",)
 ARRAY_OVERRIDES = ("spans_m",) + PER_FIELD_OVERRIDES + PER_SUPPORT_OVERRIDES   # may be arrays
 RIGID_SUPPORT = "inf"       # how campaign.json spells a rigid support's stiffness
 TRAIN_PRESETS = ("EN57",)
+# PROJECT EXTENSION of version 2 (FORMATS.md "Axle-list trains"): a train given axle by axle,
+# run as moving forces; the keys of a scenario TOML's [train] (vehicle_fmu.train).
+AXLE_LIST_KEYS = ("axles", "axle_positions_m", "axle_loads_N")
+AXLE_LIST_PRESET = "axles"      # Passage.train_preset of an explicit axle list
 # Keys of a passage entry with a meaning of their own (not logged conditions).
 PASSAGE_KEYS = ("id", "file", "speed_kmh", "role", "train", "temperature_c")
 TEMPERATURE_KEY = "temperature_c"
@@ -213,6 +226,13 @@ class Campaign:
         return sensor_channels(self.sensors)
 
     @property
+    def axle_list(self) -> bool:
+        """True when the campaign's trains are axle lists (PROJECT EXTENSION of version 2,
+        FORMATS.md "Axle-list trains"): every passage then runs as moving forces ("mf");
+        a campaign never mixes them with EN57 trains (the reader refuses it)."""
+        return self.train.axles is not None
+
+    @property
     def compositions(self) -> tuple[str, ...]:
         """The distinct compositions of the passages, in order of first appearance."""
         return tuple(dict.fromkeys(p.composition for p in self.passages))
@@ -261,27 +281,114 @@ def format_version(fmt, meta: dict, campaign: str) -> int:
     return int(major)
 
 
-def _train(tab, where, campaign, default_preset=None, default_composition=None):
-    """(preset, composition, Train) of a ``train`` table (missing keys: the defaults)."""
+def _train(tab, where, campaign, default_preset=None, default_composition=None, version=2):
+    """(preset, composition, Train) of a ``train`` table.
+
+    An EN57 table ``{"preset": "EN57", "composition": "RSSR"}`` (missing keys:
+    the defaults, i.e. the campaign's EN57 train) or, a project extension of
+    version 2 (:func:`_axle_list_train`), an axle-list train: ``{"preset":
+    "HSLM-A4"}`` or ``{"axles": [{"x_m": ..., "load_N": ...}, ...]}``.
+    """
     if not isinstance(tab, dict):
         raise CampaignError(campaign, where, f"train {tab!r} must be an object")
+    preset = tab.get("preset")
+    if any(k in tab for k in AXLE_LIST_KEYS) or is_hslm_name(preset):
+        if version < 2:
+            raise CampaignError(campaign, where, f"train {tab!r} is an axle-list train: a "
+                                                 f"project extension of {FORMAT_V2}, not "
+                                                 f"available in {FORMAT_V1}")
+        return _axle_list_train(tab, where, campaign)
     if default_preset is None or "preset" in tab:
         preset = _require(tab, "preset", where, campaign, str)
     else:
         preset = default_preset
     if preset.upper() not in TRAIN_PRESETS:
         raise CampaignError(campaign, f"{where}.preset",
-                            f"{preset!r} is unknown (known: {', '.join(TRAIN_PRESETS)})")
+                            f"{preset!r} is unknown (known: {', '.join(TRAIN_PRESETS)}; "
+                            f"project extension: {', '.join(HSLM_A_NAMES)} or an axle list "
+                            f"\"axles\")")
     if default_composition is None or "composition" in tab:
         composition = _require(tab, "composition", where, campaign, str)
     else:
         composition = default_composition
+    if is_hslm_name(composition):
+        raise CampaignError(campaign, f"{where}.composition",
+                            f"{composition!r} is an axle-list preset, not EN57 car letters: give "
+                            f"it as {{\"preset\": \"{composition}\"}}")
     try:
         train = Train.from_composition(composition)
     except VehicleError as exc:
         raise CampaignError(campaign, f"{where}.composition",
                             f"{composition!r}: {exc}") from None
     return preset.upper(), composition, train
+
+
+def _axle_list_train(tab: dict, where: str, campaign) -> tuple[str, str, Train]:
+    """(preset, composition, Train) of an axle-list ``train`` table (PROJECT EXTENSION of
+    version 2, FORMATS.md "Axle-list trains"): exactly one of
+
+    * ``{"preset": "HSLM-A1"}`` … ``"HSLM-A10"`` (EN 1991-2 Annex E, :mod:`vehicle_fmu.hslm`):
+      preset and composition are the train's name;
+    * ``{"axles": [{"x_m": 0.0, "load_N": 170000.0}, ...], "name": "..."}`` or
+      ``{"axle_positions_m": [...], "axle_loads_N": [...], "name": "..."}``: ``x_m`` [m]
+      behind the leading axle, strictly increasing, ``load_N`` [N] > 0, downward (the keys
+      of a scenario TOML's ``[train]``); preset :data:`AXLE_LIST_PRESET`, composition the
+      ``name`` (default "axles").
+
+    Parsed and validated by :func:`vehicle_fmu.train.train_from_table`, the scenario's
+    reader (one parser for both); its error, naming the axle and the value, becomes a
+    CampaignError at ``where``.
+    """
+    preset = tab.get("preset")
+    given = [k for k in AXLE_LIST_KEYS if k in tab]
+    if "composition" in tab:
+        raise CampaignError(campaign, where, f"gives composition {tab['composition']!r} beside "
+                                             f"an axle-list train "
+                                             f"({preset if is_hslm_name(preset) else given[0]}): "
+                                             "give one train")
+    if given and preset is not None:
+        raise CampaignError(campaign, where, f"gives both preset {preset!r} and {given[0]}: an "
+                                             "axle list has no preset (give one train)")
+    if is_hslm_name(preset):
+        table = {"composition": preset.strip().upper()}
+    else:
+        table = {k: tab[k] for k in given + ["name"] if k in tab}
+        if is_hslm_name(tab.get("name")):
+            raise CampaignError(campaign, f"{where}.name",
+                                f"{tab['name']!r} names an HSLM-A preset: give the preset as "
+                                f"{{\"preset\": \"{tab['name']}\"}} or name the axle list "
+                                "otherwise")
+        axles = tab.get("axles")
+        if isinstance(axles, list):
+            for i, axle in enumerate(axles, start=1):
+                if isinstance(axle, dict) and "offset_m" in axle and "x_m" not in axle:
+                    raise CampaignError(campaign, f"{where}.axles[{i}]",
+                                        f"{axle!r}: give the axle's distance behind the leading "
+                                        "axle as x_m [m] (the scenario's [train] axles key), "
+                                        "not offset_m")
+    try:
+        train = train_from_table(table, where=where)
+    except VehicleError as exc:
+        raise CampaignError(campaign, where, str(exc)) from None
+    name = train.composition
+    return (name if is_hslm_name(preset) else AXLE_LIST_PRESET), name, train
+
+
+def train_table(train: Train) -> dict:
+    """The campaign.json ``train`` table of ``train``: ``{"preset": "EN57", "composition":
+    letters}`` for EN57 cars; for an axle list (PROJECT EXTENSION of version 2)
+    ``{"preset": "HSLM-A4"}`` for an HSLM-A train of :mod:`vehicle_fmu.hslm` (its axles as
+    the preset has them), else ``{"axles": [{"x_m": ..., "load_N": ...}, ...], "name": ...}``
+    (x_m [m] behind the leading axle, load_N [N] downward).  :func:`read_campaign` reads
+    it back as the same train."""
+    if train.axles is None:
+        return {"preset": "EN57", "composition": train.composition}
+    name = train.composition
+    if is_hslm_name(name) and Train.from_composition(name) == train:
+        return {"preset": name}
+    return {"axles": [{"x_m": x, "load_N": f} for x, f in zip(train.axles.offsets_m,
+                                                                  train.axles.loads_N)],
+            "name": name}
 
 
 def _sensors(meta, version, span_m, campaign) -> tuple[Sensor, ...]:
@@ -458,7 +565,8 @@ def read_campaign(path: str | Path) -> Campaign:
     if ignored:
         log.info("campaign %s: ignoring unknown bridge keys %s", name, ignored)
     train_tab = _require(meta, "train", where, name, dict)
-    train_preset, composition, train = _train(train_tab, f"{where} train", name)
+    train_preset, composition, train = _train(train_tab, f"{where} train", name,
+                                              version=version)
     try:
         span_only = preset.parameters.with_overrides(**overrides)
     except (BridgeError, TypeError) as exc:
@@ -496,8 +604,10 @@ def read_campaign(path: str | Path) -> Campaign:
         temperature, conditions = None, {}
         if version >= 2:
             if "train" in entry:
+                en57 = train.axles is None     # an axle list lends no defaults
                 p_preset, p_comp, p_train = _train(entry["train"], f"{label} train", name,
-                                                   train_preset, composition)
+                                                   train_preset if en57 else None,
+                                                   composition if en57 else None, version)
             temperature, conditions = _conditions(entry, label, name)
         if version == 1:
             t, d, a = read_passage_csv(path / file, name, label)
@@ -508,6 +618,7 @@ def read_campaign(path: str | Path) -> Campaign:
                       f"{label} ({file}, train {p_comp})")
         passages.append(Passage(pid, file, float(speed), role, t, signals, channels, p_preset,
                                 p_comp, p_train, temperature, conditions, name))
+    _refuse_mixed_trains(train, passages, name)
     ignored = sorted(set(meta) - {"format", "bridge", "train", "sensor", "sensors", "passages",
                                   "notes"})
     if ignored:
@@ -515,6 +626,22 @@ def read_campaign(path: str | Path) -> Campaign:
     return Campaign(path, preset_name, preset, bridge, train_preset, composition, train,
                     sensors[0].x_m, tuple(passages), str(meta.get("notes", "")), meta, version,
                     sensors, overrides)
+
+
+def _refuse_mixed_trains(train: Train, passages, campaign) -> None:
+    """CampaignError where axle-list trains (moving forces) and EN57 trains (the baseline
+    vehicle model) share one campaign (FORMATS.md "Axle-list trains": why)."""
+    kinds = [("an axle list" if p.train.axles is not None else "EN57", p) for p in passages]
+    first = "an axle list" if train.axles is not None else "EN57"
+    other = next(((k, p) for k, p in kinds if k != first), None)
+    if other is None:
+        return
+    kind, p = other
+    raise CampaignError(campaign, f"passage {p.id} train",
+                        f"{p.composition!r} is {kind}, the campaign's train {train.composition!r} "
+                        f"is {first}: a campaign mixing EN57 and axle-list trains is not "
+                        "supported (one baseline load model per campaign; axle lists run as "
+                        "moving forces): split it into two campaigns")
 
 
 def _warn_rigid_support_sensors(sensors, bridge: BridgeParameters, campaign) -> None:

@@ -83,6 +83,25 @@ class ModelSetup:
                               f"({len(self.passage_trains)} passages)")
         return self.passage_trains[passage_index]
 
+    @property
+    def moving_forces_only(self) -> bool:
+        """True when every train of the setup is an axle list (PROJECT EXTENSION of
+        vbi-campaign/2, FORMATS.md "Axle-list trains"): loads only, so every passage runs
+        as moving forces ("mf", :meth:`model_for`) and nothing acts through a vehicle or a
+        wheel–rail contact (:meth:`.effects.base.Effect.not_applicable`)."""
+        return all(t.axles is not None for t in self.trains())
+
+    def axle_list_trains(self) -> tuple[str, ...]:
+        """The names of the setup's axle-list trains (moving forces), in order; empty when
+        every train is a composition of cars."""
+        return tuple(t.composition for t in self.trains() if t.axles is not None)
+
+    def model_for(self, passage_index: int | None) -> str:
+        """The load model passage ``passage_index`` runs: ``"mf"`` for an axle-list train
+        (it has loads only; :class:`~master.scenario.Scenario` refuses any other model for
+        it), else :attr:`model`."""
+        return "mf" if self.train_for(passage_index).axles is not None else self.model
+
     def trains(self) -> tuple:
         """Every distinct train the passages run (the campaign's first)."""
         out = [self.train]
@@ -209,6 +228,10 @@ def passage_scenario(setup: ModelSetup, speed_kmh: float, start_s: float, end_s:
     ``passage_index`` (0-based) selects the passage's own train and
     temperature-dependent span (:meth:`ModelSetup.train_for`,
     :meth:`ModelSetup.bridge_for`); the scenario's contact law is the setup's.
+    An axle-list train runs as moving forces, ``"mf"``, whatever ``setup.model``
+    (:meth:`ModelSetup.model_for`); a setup that gives it a Hertz contact, a rail
+    profile or a wheel flat is an EffectError (moving forces have no wheel–rail contact,
+    so these would silently do nothing).
 
     Campaign time is 0 when the detector sees the first axle at x = 0; the
     scenario's time 0 is the record start.  Speed = recorded × ``speed_ratio``;
@@ -224,12 +247,27 @@ def passage_scenario(setup: ModelSetup, speed_kmh: float, start_s: float, end_s:
         raise EffectError(f"passage {name}: the first axle would be on the span before the record")
     approach = speed * lead_s
     train = setup.train_for(passage_index)
+    model = setup.model_for(passage_index)
+    if train.axles is not None:
+        _check_moving_forces(setup, train, name)
     bridge = setup.bridge_for(passage_index)
     exit_s = (approach + train.axle_base_m() + bridge.span_m) / speed
     free = max(end_s - start_s - exit_s, 0.0) + (time_step_s or setup.time_step_s)
-    return Scenario(bridge=bridge, train=train, speed_m_s=speed, model=setup.model,
+    return Scenario(bridge=bridge, train=train, speed_m_s=speed, model=model,
                     time_step_s=time_step_s or setup.time_step_s, approach_m=approach,
                     free_vibration_s=free, lowpass_hz=setup.lowpass_hz, name=name,
                     contact=setup.contact,
                     rail_pad_stiffness_N_per_m=(setup.rail_pad_stiffness_N_per_m
                                                 if setup.contact == "hertz" else math.inf))
+
+
+def _check_moving_forces(setup: ModelSetup, train: Train, name: str) -> None:
+    """EffectError where ``setup`` gives the axle-list ``train`` (moving forces) something
+    that acts through a wheel–rail contact only."""
+    given = [what for what, on in (("a Hertz contact", setup.contact != "linear"),
+                                   ("a rail profile", setup.profile is not None),
+                                   ("a wheel flat", setup.wheel_flat is not None)) if on]
+    if given:
+        raise EffectError(f"passage {name}: the axle-list train {train.composition} runs as "
+                          f"moving forces (no wheel–rail contact), so {' and '.join(given)} "
+                          "cannot act on it")

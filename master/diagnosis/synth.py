@@ -25,6 +25,16 @@ e.g. a continuous span (:func:`span_spec`: ``spans_m``, per-field EI, mass and
 elements, per-support stiffnesses), written into campaign.json's ``bridge``
 table (old field only).
 
+Axle-list trains (PROJECT EXTENSION of vbi-campaign/2, FORMATS.md "Axle-list
+trains"): a composition may be an HSLM-A name (``"HSLM-A4"``) or a TOML train
+file with an axle list (anything :func:`vehicle_fmu.train.train_from_spec`
+takes); such a campaign runs as moving forces, and the old field is then the
+moving-force model itself at ``substeps`` finer steps
+(:func:`master.reference.monolithic.run_monolithic`: no contact, so no Hertz
+law), measured as above.  Effects that need a vehicle or a wheel–rail contact
+are refused (:meth:`~master.diagnosis.effects.base.Effect.not_applicable`), so
+are a mix of EN57 and axle-list trains and the independent field.
+
 The campaign folder holds only what a field team would have (the shared
 campaign format, version 2: the sensor layout, per-passage trains and
 logged temperatures); the answer — every effect with its parameters,
@@ -48,12 +58,14 @@ from bridge_fmu import BridgeParameters, BridgePreset, bridge_preset
 from bridge_fmu.errors import BridgeError
 from vehicle_fmu import Train
 from vehicle_fmu.errors import VehicleError
+from vehicle_fmu.train import train_from_spec
 
 from ..analysis import lowpass
+from ..reference.monolithic import run_monolithic
 from ..errors import VbiError
 from .campaign import (BRIDGE_OVERRIDES, CHANNELS, FORMAT_V2, CampaignError, Sensor,
                        bridge_overrides, bridge_table, column_name, sensor_channels,
-                       write_campaign)
+                       train_table, write_campaign)
 from .effects import get_effect
 from .model_setup import ModelSetup, passage_scenario
 from .models import band_damping
@@ -287,14 +299,26 @@ def passage_compositions(composition: str, compositions, n: int, draw: bool,
     """Per-passage compositions: all ``composition``, or ``compositions`` cycled (or, with
     ``draw``, drawn uniformly per passage from ``rng``)."""
     choices = [composition] if not compositions else list(compositions)
-    for c in choices:
-        try:
-            Train.from_composition(c)
-        except VehicleError as exc:
-            raise SynthError(f"composition {c!r}: {exc}") from None
+    kinds = {}
+    for c in [composition] + choices:
+        kinds[c] = train_of(c).axles is not None
+    if len(set(kinds.values())) > 1:
+        raise SynthError(f"compositions {', '.join(kinds)} mix EN57 and axle-list trains: a "
+                         "campaign holds one kind (axle lists run as moving forces)")
     if draw:
         return [choices[int(k)] for k in rng.integers(0, len(choices), n)]
     return [choices[k % len(choices)] for k in range(n)]
+
+
+def train_of(composition: str) -> Train:
+    """The train of ``composition``: EN57 car letters (``"RSSR"``), an HSLM-A name
+    (``"HSLM-A4"``) or a TOML train file (:func:`vehicle_fmu.train.train_from_spec`; an axle
+    list there: ``[train] axles = [{x_m = 0.0, load_N = 170e3}, ...]``); SynthError naming
+    it when it is none of these."""
+    try:
+        return train_from_spec(composition)
+    except VehicleError as exc:
+        raise SynthError(f"composition {composition!r}: {exc}") from None
 
 
 def passage_temperatures(temperatures, n: int, rng: np.random.Generator) -> list[float] | None:
@@ -315,11 +339,13 @@ def passage_temperatures(temperatures, n: int, rng: np.random.Generator) -> list
 
 def base_setup(bridge, composition: str, model: str, sensor_x_m: float | None = None,
                sensors_x_m=None) -> ModelSetup:
-    """The span and EN57 train as a :class:`ModelSetup` (the preset's step and filter), with
+    """The span and train as a :class:`ModelSetup` (the preset's step and filter), with
     the sensor at ``sensor_x_m`` or, given ``sensors_x_m``, sensors there.
 
     ``bridge``: a preset name or a preset with overrides, e.g. a continuous span
-    (anything :func:`span_spec` takes)."""
+    (anything :func:`span_spec` takes); ``composition``: anything :func:`train_of`
+    takes.  An axle-list train runs as moving forces: its setup's model is ``"mf"``
+    whatever ``model``."""
     spec = span_spec(bridge)
     preset = spec.preset
     params = spec.parameters
@@ -329,7 +355,8 @@ def base_setup(bridge, composition: str, model: str, sensor_x_m: float | None = 
         params = params.with_overrides(sensor_x_m=float(sensor_x_m))
     # the diagnosing model's damping law (models.band_damping): this field is our own model
     params = band_damping(params, preset.lowpass_hz)
-    return ModelSetup(bridge=params, train=Train.from_composition(composition), model=model,
+    train = train_of(composition)
+    return ModelSetup(bridge=params, train=train, model="mf" if train.axles else model,
                       time_step_s=preset.time_step_s, lowpass_hz=preset.lowpass_hz)
 
 
@@ -366,6 +393,9 @@ def old_field_setups(bridge, comps, temps, sensors, effects, model: str,
     setups, applied = dict(bases), []
     for effect_id, params in effects:
         effect = get_effect(effect_id, field_only=True)
+        why = effect.not_applicable(setups[shortest])
+        if why is not None:
+            raise SynthError(f"effect {effect_id} cannot act on this campaign: {why}")
         full = effect.draw_nuisance(params, len(comps), setups[shortest], rng)
         setups = {c: effect.apply(su, full) for c, su in setups.items()}
         applied.append((effect_id, full))
@@ -383,8 +413,12 @@ def _truth_field(setups: list[ModelSetup], sensors, speeds, settings, rng, out_n
         pid = f"p{k + 1:02d}"
         start, end = record_window(setup.bridge.span_m, setup.train, v, settings)
         sc = passage_scenario(setup, v, start, end, name=pid, passage_index=k)
-        res = run_truth(sc, profile=setup.profile, wheel_profile=setup.wheel_profile(k),
-                        contact=settings.contact, substeps=settings.substeps)
+        if sc.train.axles is not None:      # moving forces: no contact, the model finer
+            res = run_monolithic(replace(sc, time_step_s=sc.time_step_s / settings.substeps),
+                                 progress=False)
+        else:
+            res = run_truth(sc, profile=setup.profile, wheel_profile=setup.wheel_profile(k),
+                            contact=settings.contact, substeps=settings.substeps)
         tau = np.arange(int(round((end - start) * fs)) + 1) / fs
         t_fine = res.time_s
         fine_fs = 1.0 / (t_fine[1] - t_fine[0])
@@ -407,7 +441,7 @@ def _truth_field(setups: list[ModelSetup], sensors, speeds, settings, rng, out_n
         offsets.append(passage_offsets)
         log.info("synth %s: %s at %g km/h (%s), %d samples, %d steps with a lifted wheel",
                  out_name, pid, v, setup.train.composition, tau.size,
-                 res.metadata["steps_with_lifted_wheel"])
+                 res.metadata.get("steps_with_lifted_wheel", 0))
     return signals, offsets
 
 
@@ -455,9 +489,13 @@ def synthesize(out_dir: str | Path, bridge: str = "KO30", composition: str = "RS
 
     ``sensors``: the layout (:func:`sensor_layout`; default one sensor at
     ``sensor_x_m`` or mid-span recording both channels).  ``compositions``:
-    per-passage EN57 compositions, cycled over the passages (drawn with
+    per-passage compositions, cycled over the passages (drawn with
     ``draw_compositions``); the campaign's train is ``composition`` and the
-    passages that run another write a ``train`` override.  ``temperatures_c``:
+    passages that run another write a ``train`` override.  A composition is EN57
+    car letters or, a project extension, an axle-list train (an HSLM-A name or a
+    TOML train file, :func:`train_of`): then every passage's must be one, the
+    campaign runs as moving forces and only effects that can act on moving forces
+    are allowed (module docstring).  ``temperatures_c``:
     logged deck temperatures (a :class:`TemperatureRange` drawn per passage, one
     value, or one per passage; needed by ``temperature_stiffness``).  Several
     effects act at once; field-only effects (outside the catalogue) are
@@ -493,6 +531,9 @@ def synthesize(out_dir: str | Path, bridge: str = "KO30", composition: str = "RS
     span_m = span.parameters.span_m
     layout = sensor_layout(sensors, span_m, sensor_x_m, span.parameters)
     comps = passage_compositions(composition, compositions, n, draw_compositions, rng)
+    if field == "independent" and train_of(composition).axles is not None:
+        raise SynthError(f"field 'independent' runs EN57 trains only; the axle-list train "
+                         f"{composition!r} needs the old field (--field old)")
     temps = passage_temperatures(temperatures_c, n, rng)
     effects = [(e, dict(p)) for e, p in effects]
     for effect_id, _ in effects:
@@ -520,25 +561,25 @@ def synthesize(out_dir: str | Path, bridge: str = "KO30", composition: str = "RS
     for k, v in enumerate(speeds):
         entry = {"id": f"p{k + 1:02d}", "file": f"p{k + 1:02d}.csv", "speed_kmh": v}
         if comps[k] != composition:
-            entry["train"] = {"preset": "EN57", "composition": comps[k]}
+            entry["train"] = train_table(train_of(comps[k]))
         if temps is not None:
             entry["temperature_c"] = temps[k]
         passages.append(entry)
     meta = {"format": FORMAT_V2, "bridge": span.table(),
-            "train": {"preset": "EN57", "composition": composition},
+            "train": train_table(train_of(composition)),
             "sensors": [{"id": s.id, "x_m": s.x_m, "channels": list(s.channels)} for s in layout],
             "passages": passages,
             "notes": notes or f"synthetic campaign (master.diagnosis.synth, field {field})"}
     write_campaign(out_dir, meta, signals)
     answer = _answer(out_dir, applied, seed, speeds, offsets, settings, span, composition,
-                     comps, temps, layout)
+                     comps, temps, layout, setup_of[0].model)
     path = Path(answer_path) if answer_path is not None else answer_path_for(out_dir)
     path.write_text(json.dumps(answer, indent=2, default=_json_default))
     return answer
 
 
 def _answer(out_dir, applied, seed, speeds, offsets, settings, span: SpanSpec, composition,
-            comps, temps, layout) -> dict:
+            comps, temps, layout, load_model: str) -> dict:
     from .field.synthesize import expected_verdicts     # one rule for both fields' answers
     primary = applied[0] if applied else ("none", {})
     in_catalogue = all(get_effect(e, True).in_catalogue for e, _ in applied)
@@ -555,7 +596,7 @@ def _answer(out_dir, applied, seed, speeds, offsets, settings, span: SpanSpec, c
         "expected_remaining": "none" if in_catalogue else "unexplained",
         "seed": seed, "speeds_kmh": speeds, "compositions": comps, "temperatures_c": temps,
         "sensors": [asdict(s) for s in layout], "displacement_offsets_m": offsets,
-        "field": asdict(settings), "field_model": "old",
+        "field": asdict(settings), "field_model": "old", "load_model": load_model,
         "bridge": span.preset_name, "bridge_overrides": {k: v for k, v in span.table().items() if k != "preset"},
         "composition": composition,
     }

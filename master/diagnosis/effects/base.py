@@ -9,7 +9,10 @@ each in :data:`master.diagnosis.effects.CATALOGUE`) knows
 * how to express itself as FMU parameters beyond the passage's scenario
   (:meth:`Effect.fmu_parameters`: per component, e.g. ``{"bridge": {...}}``);
 * how to fit itself to the calibration passages (:meth:`Effect.fit`, with
-  the shared machinery of :mod:`master.diagnosis.calibrate`).
+  the shared machinery of :mod:`master.diagnosis.calibrate`);
+* whether a setup can show it at all (:meth:`Effect.not_applicable`: an
+  effect that acts through a vehicle or a wheel–rail contact cannot act on
+  an axle-list train, which runs as moving forces).
 
 SI units; every vertical quantity is positive downward.
 """
@@ -77,6 +80,10 @@ class Effect(ABC):
     # error is taken from: |found − true| / |true − error_origin|.
     main_parameter: ClassVar[str | None] = None
     error_origin: ClassVar[float] = 0.0
+    # What the effect acts through beyond the span, the speed and the sensors (None: nothing
+    # more): "contact" (a wheel–rail contact: rail level, wheel defects) or "vehicle" (cars
+    # with masses and suspensions).  Axle-list trains (moving forces) have neither.
+    needs: ClassVar[str | None] = None
 
     def __repr__(self) -> str:
         return f"<effect {self.id}>"
@@ -116,13 +123,37 @@ class Effect(ABC):
         """A mid-range value of every parameter (for tests and examples)."""
         return {p.name: p.from_unit(0.5) for p in self.parameters}
 
+    # -- where it applies -----------------------------------------------------------------
+    def not_applicable(self, setup: ModelSetup) -> str | None:
+        """Why ``setup`` cannot show this effect whatever the records, or None (it can).
+
+        An effect that acts through a wheel–rail contact or a vehicle (:attr:`needs`)
+        cannot act on an axle-list train: it runs as moving forces, loads only (PROJECT
+        EXTENSION of vbi-campaign/2, FORMATS.md "Axle-list trains").  The diagnosis leaves
+        such candidates out and lists them with this reason; :meth:`apply` refuses them.
+        Reasons that depend on the records (too little temperature spread, ...) are the
+        fit's (:class:`~master.diagnosis.calibrate.NotApplicable`)."""
+        if self.needs is None:
+            return None
+        names = setup.axle_list_trains()
+        if not names:
+            return None
+        return (f"{self.id} acts through {NEEDS_WORDS[self.needs]}; the axle-list train"
+                f"{'s' if len(names) > 1 else ''} {', '.join(dict.fromkeys(names))} "
+                "run" + ("" if len(names) > 1 else "s") + " as moving forces (loads only), "
+                "which have none")
+
     # -- the model change -----------------------------------------------------------------
     def apply(self, setup: ModelSetup, params: dict, check_range: bool = True) -> ModelSetup:
         """``setup`` with this effect added with parameters ``params``.
 
-        Raises EffectError for missing or non-numeric parameters and (with
-        ``check_range``) values outside the physical range.
+        Raises EffectError for missing or non-numeric parameters, (with
+        ``check_range``) values outside the physical range, and a setup that cannot show
+        the effect (:meth:`not_applicable`).
         """
+        why = self.not_applicable(setup)
+        if why is not None:
+            raise EffectError(f"effect {self.id} cannot be applied: {why}")
         out = replace(setup, effects=setup.effects + ((self.id, dict(params)),))
         return self.modify(out, dict(params), check_range)
 
@@ -159,6 +190,11 @@ class Effect(ABC):
         raise NotApplicable(f"effect {self.id} lies outside the catalogue: it is not fitted")
 
 
+# How :meth:`Effect.not_applicable` names what an effect needs (:attr:`Effect.needs`).
+NEEDS_WORDS = {"contact": "the wheel–rail contact",
+               "vehicle": "the vehicle's cars (masses, suspensions)"}
+
+
 class RailProfileEffect(Effect):
     """An effect that is a rail profile part r(x) (:mod:`bridge_fmu.irregularities`).
 
@@ -168,6 +204,7 @@ class RailProfileEffect(Effect):
     """
 
     acts_on = "track"
+    needs = "contact"
     part_types: ClassVar[tuple[type, ...]] = ()
 
     @abstractmethod

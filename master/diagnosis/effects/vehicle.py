@@ -101,6 +101,7 @@ class PayloadEffect(Effect):
     parameters = (ParameterRange("mass_per_car_kg", "kg", -4500.0, 20000.0, False,
                                  "mass added to every car"),)
     acts_on = "vehicle"
+    needs = "vehicle"
 
     def modify(self, setup, params, check_range):
         mass = self.number(params, "mass_per_car_kg", check_range)
@@ -122,6 +123,7 @@ class VehicleDynamicsEffect(Effect):
     parameters = (ParameterRange("model", "-", math.nan, math.nan, False,
                                  "the richer load model that closes the gap"),)
     acts_on = "vehicle"
+    needs = "vehicle"
 
     def default_parameters(self, span_m):
         return {"model": tuple(LOAD_MODELS)[-1]}
@@ -198,6 +200,7 @@ class WheelFlatEffect(Effect):
     meaning = "a flat on one wheelset"
     parameters = (ParameterRange("depth_m", "m", 2e-4, 4e-3, True, "flat depth"),)
     acts_on = "vehicle"
+    needs = "contact"
 
     def _flat(self, setup, params, check_range=True) -> dict:
         depth = self.number(params, "depth_m", check_range)
