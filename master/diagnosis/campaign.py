@@ -197,7 +197,8 @@ class Campaign:
     :func:`bridge_overrides` reads them: e.g. a continuous span's ``spans_m`` and
     per-field tuples) with ``sensor_x_m`` at the first sensor and, in version 2,
     ``sensors_x_m`` at every sensor (in ``sensors`` order); ``train_preset``/``composition``/``train`` are the campaign's train
-    (each passage has its own, :attr:`Passage.train`); ``sensors`` every sensor,
+    (each passage has its own, :attr:`Passage.train`; an axle list, :attr:`axle_list`, has
+    preset "HSLM-A…" or "axles" and its name as composition); ``sensors`` every sensor,
     ``channels`` every (sensor_id, channel) in sensors order, displacement
     before acceleration (the row order of :attr:`Passage.signals`).
     """

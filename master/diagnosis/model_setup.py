@@ -7,7 +7,9 @@ its logged deck temperature); the catalogue effects (:mod:`.effects`) each
 turn one setup into another, and :func:`passage_scenario` makes the
 :class:`~master.scenario.Scenario` of one passage from it.  The same code builds the synthetic "field" truth
 (:mod:`.synth`) and the diagnosis's candidate models, so an effect means the
-same thing on both sides.  SI units; every vertical quantity is positive
+same thing on both sides.  An axle-list train (PROJECT EXTENSION of
+vbi-campaign/2) runs as moving forces, ``"mf"``, in every passage scenario
+(:meth:`ModelSetup.model_for`).  SI units; every vertical quantity is positive
 downward.
 """
 from __future__ import annotations

@@ -46,6 +46,14 @@ Nuisance parameters (not catalogue parameters, defaults in brackets):
 ``wheelset`` [0], ``phase_m`` [0.0], ``path`` ["geometric"]
 (:class:`~.vehicle.WheelFlatEffect`).
 
+Axle-list trains (moving forces, PROJECT EXTENSION of vbi-campaign/2): an
+effect that acts through the wheel–rail contact (``track_irregularity``,
+``entry_step``, ``rail_joint``, ``wheel_flat``) or the cars (``payload``,
+``vehicle_dynamics``) says why it cannot act on such a setup,
+:meth:`Effect.not_applicable` (its :attr:`Effect.needs`), and refuses to be
+applied; the span effects, ``speed_error`` and the field-only effects act on
+moving forces as on cars.
+
 Field-only effects (:data:`FIELD_ONLY`, outside the catalogue; used by the
 blind test to check that the diagnosis answers ``unexplained``):
 ``added_mass`` (mass per metre × factor: ballast, a second track),
