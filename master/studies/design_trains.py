@@ -7,16 +7,32 @@ every train as moving forces over every speed from ``--speed-min-kmh``
 fanned out as the other sweeps (:func:`master.studies.sweep.run_sweep`,
 one table row per run, resumable), and writes:
 
-* ``design_trains.csv``: one row per span × train × speed: deck peak
+* ``design_trains.csv``: one row per span × train × speed × solver: deck peak
   acceleration and maximum displacement (the largest over every sensor of
   the span, each sensor's value too), the dynamic amplification at the
-  first sensor;
-* ``design_trains.md``: per span, the governing train and speed of the
-  acceleration and of the displacement, the EN 1990 A2 limit and its
-  utilisation, each train's first resonance speed f1·D and maxima;
+  first sensor; ``solver`` and ``coupling`` are part of a row's key, so
+  monolithic and co-simulated rows of the same run never replace each
+  other in a resumed table (a table written before these columns is
+  upgraded in place, its rows monolithic: :func:`upgrade_legacy_table`);
+* ``design_trains.md``: which solver produced the numbers; per span, the
+  governing train and speed of the acceleration and of the displacement,
+  the EN 1990 A2 limit and its utilisation, each train's first resonance
+  speed f1·D and maxima; co-simulated, the largest relative difference
+  co-sim/monolithic of peak acceleration and max displacement
+  (:func:`solver_differences`);
 * ``design_trains_<span>.png``: the envelopes over the trains versus
   speed, every train's curve, the limits and the resonance speeds
-  v_i = f1·D/i of each train.
+  v_i = f1·D/i of each train; the solver in the title.
+
+Solver: the monolithic reference by default.  ``--solver cosim
+[--coupling NAME] [--fmu-dir DIR]`` co-simulates every run through the
+FMUs (:func:`master.cosim.run.run_cosim`: Bridge.fmu and AxleLoads.fmu for
+an HSLM or any axle list), the FMUs built once before the fan-out
+(:func:`master.studies.sweep.shared_fmu_dir`), and always runs the
+monolithic reference of every run beside it (a few per cent of the
+co-simulation's time, nothing when a monolithic sweep of the same runs is
+already in the table) so that the report can say how far the co-simulated
+envelope is from it.
 
 Peak deck acceleration (EN 1990 A2.4.4.2.1(4)P; EN 1991-2 6.4.6.5(3)): the
 project's passage measure, the peak of the zero-phase low-passed
@@ -167,8 +183,8 @@ class DesignRun:
 
     def __post_init__(self):
         if self.solver not in SOLVERS:
-            raise ScenarioError("sweep --solver", self.solver,
-                                f"is not a solver of the design sweep (known: {', '.join(SOLVERS)})")
+            raise ScenarioError("sweep --solver", self.solver, "is not a solver of the design "
+                                f"sweep (known: {', '.join(SOLVERS)})")
         if self.solver == "monolithic" and self.coupling:
             raise ScenarioError("design run coupling", self.coupling,
                                 "applies to co-simulation only: a monolithic run has none")
