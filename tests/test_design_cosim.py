@@ -248,3 +248,17 @@ def test_bench_hslm_times_the_cosimulated_sweep_beside_the_monolithic(built_fmus
     diff = next(s for s in lines if s.startswith("co-simulation against monolithic"))
     acc, disp = (float(w.rstrip(",")) for w in diff.split() if w[0].isdigit() and "e" in w)
     assert acc <= TOLERANCE and disp <= TOLERANCE and not math.isnan(acc)
+
+
+def test_the_shared_fmu_folder_is_built_here_unless_a_cluster_builds_its_own(monkeypatch,
+                                                                             tmp_path):
+    import master.cosim.fmus as fmus
+    from master.studies.sweep import shared_fmu_dir
+    calls = []
+    monkeypatch.setattr(fmus, "ensure_fmus", lambda folder=None: calls.append(folder) or tmp_path)
+    assert shared_fmu_dir(None, None) == str(tmp_path)              # LocalCluster
+    assert shared_fmu_dir(None, "serial") == str(tmp_path)
+    assert shared_fmu_dir("/shared/fmus", "tcp://10.0.0.1:8786") == str(tmp_path)
+    assert calls == [None, None, "/shared/fmus"]
+    assert shared_fmu_dir(None, "tcp://10.0.0.1:8786") is None      # each node its own
+    assert len(calls) == 3
