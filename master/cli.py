@@ -138,7 +138,8 @@ def _cmd_bench(args) -> int:
         print(bench_sweep())
     elif args.what == "hslm":
         from .studies.bench_sweep import bench_hslm
-        print(bench_hslm(args.span, args.line_speed_kmh, args.speed_step_kmh, args.workers))
+        print(bench_hslm(args.span, args.line_speed_kmh, args.speed_step_kmh, args.workers,
+                         solver=args.solver, coupling=args.coupling, fmu_dir=args.fmu_dir))
     elif args.what == "axles":
         from .studies.bench_axles import bench_axles
         print(bench_axles(args.fmu_dir, repeat=args.repeat))
@@ -203,8 +204,15 @@ def create_parser() -> argparse.ArgumentParser:
                        help="speed step [km/h] (bench hslm)")
     bench.add_argument("--workers", type=int, default=2,
                        help="local dask worker processes (bench hslm)")
+    bench.add_argument("--solver", choices=("monolithic", "cosim"), default="monolithic",
+                       help="bench hslm: monolithic, or co-simulated through Bridge.fmu + "
+                            "AxleLoads.fmu (then timed beside the monolithic sweep, with the max "
+                            "relative difference)")
+    bench.add_argument("--coupling", choices=_couplings(), default="iqn-ils",
+                       help="co-simulation coupling (bench hslm --solver cosim)")
     bench.add_argument("--fmu-dir", default=None,
-                       help="FMU folder (bench support, bench axles; default: see fmus --help)")
+                       help="FMU folder (bench support, bench axles, bench hslm --solver cosim; "
+                            "default: see fmus --help)")
     bench.add_argument("--no-opensees", action="store_true",
                        help="skip the OpenSees comparison (bench monolithic)")
     bench.add_argument("--repeat", type=int, default=3,

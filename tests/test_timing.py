@@ -84,7 +84,7 @@ def test_fit_delays_recovers_each_channels_delay(seed):
 @pytest.mark.parametrize("seed", [3, 4])
 def test_calibrate_timing_removes_speed_scatter_and_keeps_a_common_bias(seed):
     rng = np.random.default_rng(seed)
-    delays = rng.uniform(-0.6, 0.6, 4) * MAX_DELAY_S
+    delays = rng.uniform(-6e-3, 6e-3, 4)            # a chain's few ms (a 4 % bias on top)
     scatter = rng.uniform(-0.002, 0.002, 5)
     bias = 1.04                                     # a speed_error the catalogue must still see
     factors = bias * np.exp(scatter - scatter.mean())

@@ -223,10 +223,14 @@ def add_diagnosis_parsers(subparsers) -> None:
                           "support_stiffness_N_per_m = [inf, 2e9, inf]}') or a TOML file with a "
                           "[bridge] table (old field only)")
     syn.add_argument("--train", default="RSSR",
-                     help="the campaign's EN57 composition, e.g. RSSR (passages run it unless "
-                          "--compositions says otherwise)")
+                     help="the campaign's train: EN57 car letters, e.g. RSSR, or (project "
+                          "extension) an axle-list train run as moving forces, an HSLM-A name "
+                          "(HSLM-A1 ... HSLM-A10) or a TOML train file with [train] axles = "
+                          "[{x_m, load_N}, ...] (passages run it unless --compositions says "
+                          "otherwise)")
     syn.add_argument("--compositions", default=None, metavar="C1,C2,...",
-                     help="per-passage EN57 compositions, cycled over the passages (e.g. RSSR,RSR)")
+                     help="per-passage trains as --train takes them, cycled over the passages "
+                          "(e.g. RSSR,RSR or HSLM-A1,HSLM-A4; EN57 and axle lists do not mix)")
     syn.add_argument("--draw-compositions", action="store_true",
                      help="draw each passage's composition from --compositions (by --seed) "
                           "instead of cycling")

@@ -85,6 +85,7 @@ class DiagnosisContext:
     grid_step_s: float = math.nan
     convergence: dict = field(default_factory=dict)
     timing: dict = field(default_factory=dict)
+    untimed: list = field(default_factory=list)   # the passages before any timing calibration
 
     @property
     def lowpass_hz(self) -> float:
@@ -129,6 +130,32 @@ class DiagnosisContext:
         return replace(self, setup=setup, baseline={i: np.asarray(y) for i, y in
                                                     predictions.items()})
 
+    def retimed(self, setup: ModelSetup, on_top_of) -> tuple:
+        """(context, timing report) with the measurement timing calibrated again, against
+        ``setup`` — the baseline with the effects ``on_top_of`` (ids) found — instead of
+        the baseline alone (:mod:`.timing`, second pass, METHOD.md §5.1).
+
+        The calibration starts from the passages as measured (``untimed``), so the first
+        pass's values do not carry over.  The context is None when that calibration is
+        not applied (its own rule: gap² against ``setup`` down by half, nothing at a
+        bound); otherwise it has the refined passages and no baseline yet.  The timing
+        report is the calibration's with ``pass`` 2, ``fitted_on_top_of`` and the first
+        pass's report (``first_pass``).
+        """
+        from .models import simulate
+        if not self.untimed:
+            raise ValueError("retimed: the context has no passages as measured (built with "
+                             "timing=False)")
+        passages, cal = calibrate_timing(self.untimed, setup, simulate, self.f1_hz)
+        report = {**cal.as_dict(), "pass": 2, "fitted_on_top_of": list(on_top_of),
+                  "first_pass": self.timing}
+        log.info("campaign %s: timing calibration on top of %s %s", self.campaign,
+                 " + ".join(on_top_of), cal.reason)
+        if not cal.applied:
+            return None, report
+        return replace(self, passages=passages, baseline={}, discretisation={},
+                       timing=report), report
+
 
 def choose_split(passages, name: str = "campaign") -> tuple[list[int], list[int], str]:
     """(calibration indices, held-out indices, how they were chosen) of ``passages``
@@ -162,8 +189,16 @@ def choose_split(passages, name: str = "campaign") -> tuple[list[int], list[int]
 
 def baseline_setup(campaign, model: str) -> ModelSetup:
     """The campaign's baseline: preset span with every sensor, the campaign's and each
-    passage's train, logged temperatures, the preset's step and filter."""
+    passage's train, logged temperatures, the preset's step and filter.
+
+    A campaign of axle-list trains (:attr:`~.campaign.Campaign.axle_list`, a project
+    extension of vbi-campaign/2, FORMATS.md "Axle-list trains") runs as moving forces: its
+    baseline model is ``"mf"`` whatever ``model`` (an axle list has loads only)."""
     preset = campaign.preset
+    if getattr(campaign, "axle_list", False) and model != "mf":
+        log.info("campaign %s: axle-list trains (%s) run as moving forces: baseline model "
+                 "mf, not %s", campaign.name, "/".join(campaign.compositions), model)
+        model = "mf"
     return _setup(campaign.bridge, campaign.train, _sensors_of(campaign), campaign.passages,
                   model, preset.time_step_s, preset.lowpass_hz)
 
@@ -255,8 +290,9 @@ def build_context(campaign: str, setup: ModelSetup, sensors, records, converge: 
                            "reason": "convergence check not run: the preset's step"}
     if timing:
         from .models import simulate
+        ctx.untimed = list(ctx.passages)
         ctx.passages, calibration = calibrate_timing(ctx.passages, ctx.setup, simulate, f1)
-        ctx.timing = calibration.as_dict()
+        ctx.timing = {**calibration.as_dict(), "pass": 1}
         log.info("campaign %s: timing calibration %s; delays %s ms, speed factors %s "
                  "(baseline gap %.4g -> %.4g)", name,
                  "applied" if calibration.applied else "not applied",

@@ -165,31 +165,41 @@ def diagnose(campaign_dir, out_dir=None, baseline_model: str = "tmo",
     if unknown:
         raise DiagnosisError(f"unknown candidate effects {unknown} (known: {sorted(CATALOGUE)})")
     ctx = prepare_context(campaign, baseline_model)
+    # candidates this campaign cannot show whatever the records (an axle-list train runs as
+    # moving forces: no vehicle, no wheel-rail contact): left out, listed in the report
+    left_out = [{"effect": e, "reason": why} for e in effects
+                if (why := CATALOGUE[e].not_applicable(ctx.setup)) is not None]
+    for item in left_out:
+        log.info("campaign %s: candidate %s left out: %s", campaign.name, item["effect"],
+                 item["reason"])
+    effects = [e for e in effects if e not in {item["effect"] for item in left_out}]
+    if not effects:
+        raise DiagnosisError(f"campaign {campaign.name}: no candidate effect can act on it ("
+                             + "; ".join(f"{x['effect']}: {x['reason']}" for x in left_out)
+                             + ")")
     own = executor is None
     ex = executor if executor is not None else fan_out(workers, scheduler)
     try:
-        held = ctx.holdout
-        h = ctx.setup.time_step_s
-        items = [(i, None) for i in range(len(ctx.passages))] + [(i, h / 2) for i in held]
-        try:
-            sims = ex.map(_baseline_task, items, shared=ctx)
-        except Exception as exc:
-            raise DiagnosisError(f"campaign {campaign.name}: the baseline model failed: {exc}") from exc
-        n = len(ctx.passages)
-        ctx.baseline = {i: sims[i] for i in range(n)}
-        for k, i in enumerate(held):
-            ctx.discretisation[i] = (4.0 / 3.0) * (sims[i] - sims[n + k])
-        t_base = time.perf_counter() - t0
-        results = ex.map(run_candidate, effects, shared=ctx)
-        t_cand = time.perf_counter() - t0 - t_base
+        run = _search(ctx, ex, effects, thresholds)
+        found = [v["candidate"] for v in run["decision"].get("verdicts", [])]
+        if found and ctx.timing and not ctx.timing.get("applied"):
+            # timing not calibrated against the baseline (its misfit was not mostly timing):
+            # calibrate it against the model with the effects found, and where timing is now
+            # most of the misfit, search again on the re-timed records (METHOD.md §5.1)
+            names = [c["effect"] for c in found]
+            retimed, report = ctx.retimed(_ModelSearch(ctx, ex, effects).setup_of(found), names)
+            if retimed is None:
+                ctx.timing = {**ctx.timing, "second_pass": report}
+            else:
+                first = run
+                ctx = retimed
+                ctx.timing = {**ctx.timing, "first_pass_verdicts": names,
+                              "first_pass_verdict": first["decision"]["verdict"]}
+                run = _search(ctx, ex, effects, thresholds)
+                for key in ("baseline_s", "candidates_s", "forward_selection_s"):
+                    run["times"][key] += first["times"][key]
+        bd, scored, decision = run["bd"], run["scored"], run["decision"]
         held_p = ctx.held()
-        base = [ctx.baseline[i] for i in held]
-        disc = [ctx.discretisation[i] for i in held]
-        bd, scored = score_candidates(held_p, base, disc, results, ctx.bands, ctx.lowpass_hz)
-
-        decision = forward_select(held_p, base, bd, scored, _ModelSearch(ctx, ex, effects),
-                                  thresholds)
-        t_sel = time.perf_counter() - t0 - t_base - t_cand
         intervals = holdout_intervals(held_p, decision["path_predictions"], bd.floor, ctx.f1_hz)
         consistency = None
         if check_fmus:
@@ -199,17 +209,49 @@ def diagnose(campaign_dir, out_dir=None, baseline_model: str = "tmo",
     finally:
         if own:
             ex.close()
+    t_base, t_cand, t_sel = (run["times"][k] for k in ("baseline_s", "candidates_s",
+                                                       "forward_selection_s"))
     report = build_report(campaign, ctx, bd, scored, decision, thresholds, consistency,
                           runtime={"total_s": time.perf_counter() - t0, "baseline_s": t_base,
                                    "candidates_s": t_cand, "forward_selection_s": t_sel,
                                    "executor": getattr(ex, "name", "?")},
-                          intervals=intervals)
+                          intervals=intervals, left_out=left_out)
     if out_dir is not None:
         from .report import write_outputs
         write_outputs(Path(out_dir), report, ctx, bd, scored, decision, figures=figures)
     log.info("campaign %s: verdict %s in %.1f s", campaign.name, report["verdict"],
              report["runtime"]["total_s"])
     return report
+
+
+def _search(ctx, ex, effects, thresholds) -> dict:
+    """Steps 3–5 on ``ctx``: baseline runs (every passage, and the held-out ones at half the
+    step), every candidate, the decision and forward selection.  Sets ``ctx.baseline`` and
+    ``ctx.discretisation``; returns bd, scored, decision and the times [s] of each part."""
+    t0 = time.perf_counter()
+    held = ctx.holdout
+    h = ctx.setup.time_step_s
+    items = [(i, None) for i in range(len(ctx.passages))] + [(i, h / 2) for i in held]
+    try:
+        sims = ex.map(_baseline_task, items, shared=ctx)
+    except Exception as exc:
+        raise DiagnosisError(f"campaign {ctx.campaign}: the baseline model failed: {exc}") from exc
+    n = len(ctx.passages)
+    ctx.baseline = {i: sims[i] for i in range(n)}
+    for k, i in enumerate(held):
+        ctx.discretisation[i] = (4.0 / 3.0) * (sims[i] - sims[n + k])
+    t_base = time.perf_counter() - t0
+    results = ex.map(run_candidate, effects, shared=ctx)
+    t_cand = time.perf_counter() - t0 - t_base
+    held_p = ctx.held()
+    base = [ctx.baseline[i] for i in held]
+    disc = [ctx.discretisation[i] for i in held]
+    bd, scored = score_candidates(held_p, base, disc, results, ctx.bands, ctx.lowpass_hz)
+    decision = forward_select(held_p, base, bd, scored, _ModelSearch(ctx, ex, effects),
+                              thresholds)
+    t_sel = time.perf_counter() - t0 - t_base - t_cand
+    return {"bd": bd, "scored": scored, "decision": decision,
+            "times": {"baseline_s": t_base, "candidates_s": t_cand, "forward_selection_s": t_sel}}
 
 
 def _clean(value):
@@ -289,12 +331,14 @@ def _model_step(ctx) -> dict:
 
 
 def build_report(campaign, ctx, bd, scored, decision, thresholds, consistency, runtime,
-                 intervals=None) -> dict:
+                 intervals=None, left_out=()) -> dict:
     """The report.json content (``vbi-diagnosis/2``): every key of the shared format, version 1
     and 2, then the project's extensions.
 
     ``decision`` is :func:`.decide.forward_select`'s result; ``intervals``
-    :func:`.holdout_bootstrap.holdout_intervals`' (None: not computed).
+    :func:`.holdout_bootstrap.holdout_intervals`' (None: not computed); ``left_out`` the
+    candidates not tried because the campaign cannot show them ({effect, reason}, from
+    :meth:`.effects.base.Effect.not_applicable`).
     """
     verdict = decision["verdict"]
     found = decision.get("verdicts", [])
@@ -336,6 +380,7 @@ def build_report(campaign, ctx, bd, scored, decision, thresholds, consistency, r
         "gap": gap,
         "candidates": [_candidate_entry(c) for c in scored],
         # project extensions
+        "left_out": [dict(item) for item in left_out],
         "refits": decision.get("refits", []),
         "dropped": decision.get("dropped", []),
         "forward_selection": [{"step": s["step"], "on_top_of": s["on_top_of"],

@@ -103,6 +103,9 @@ def markdown(report: dict) -> str:
                       "parameter intervals: from each fit.", ""]
     lines += ["## Why", ""] + [f"- {reason}" for reason in r["decision"]["reasons"]] + [""]
     lines += ["## Candidates (held-out scores, best first)", ""] + _candidate_table(r["candidates"])
+    if r.get("left_out"):
+        lines += ["", "Left out (this campaign cannot show them, whatever the records):", ""]
+        lines += [f"- `{x['effect']}`: {x['reason']}" for x in r["left_out"]]
     for step in r.get("forward_selection", []):
         lines += ["", f"### Step {step['step']}: on top of "
                       f"{' + '.join(f'`{e}`' for e in step['on_top_of'])} "

@@ -24,7 +24,7 @@ baseline model (:func:`calibrate_timing`):
   *removed*: only the passage-to-passage scatter about the recorded speeds is
   corrected (each deviation clipped to ±:data:`MAX_SPEED_DEVIATION`).  A common
   speed bias stays in the data for the catalogue's ``speed_error``; a delay
-  of 10 ms at most cannot absorb a wheel detector late by 50 ms or more.
+  of 20 ms at most cannot absorb a wheel detector late by 50 ms or more.
 
 The calibration is *applied* only where timing is what the baseline's
 misfit is made of: when it lowers the baseline's gap² by at least
@@ -49,7 +49,10 @@ from .gap import _lowpass_mask, channel_weights, gap_of
 
 log = logging.getLogger(__name__)
 
-MAX_DELAY_S = 0.010            # a measurement chain's latency, not a detector error
+# A measurement chain's latency, not a detector error: an 8th-order Butterworth anti-alias
+# filter at 0.35 × a 200 Hz sample rate delays by about 12 ms alone, a displacement
+# transducer's lag and the logger's time-stamp skew add a few ms more.
+MAX_DELAY_S = 0.020
 DELAY_RESOLUTION_S = 0.25e-3   # delay grid (refined by a parabola)
 MAX_SPEED_DEVIATION = 0.01     # per-passage speed scatter about the campaign's mean
 SPEED_PROBE = 0.005            # relative speed step of the displacement fit's probe
