@@ -7,7 +7,6 @@ small diagnosis names a hidden bridge_stiffness with its factor.
 
 SI units; displacement and acceleration positive downward.
 """
-import inspect
 import json
 import math
 from dataclasses import replace
@@ -392,20 +391,11 @@ def test_diagnosis_names_bridge_stiffness_under_moving_forces(stiff_campaign):
     assert report["passages"][0]["train"] == {"preset": "axles", "composition": "four"}
 
 
-def _lead_change_applied() -> bool:
-    """The lead's part (/tmp/vbi/requests.md, H2): diagnose() forces mf for an axle-list
-    campaign and leaves out the candidates that cannot act on it (report key left_out)."""
-    from master.diagnosis import diagnose
-    return "left_out" in inspect.signature(diagnose.build_report).parameters
-
-
-@pytest.mark.skipif(not _lead_change_applied(),
-                    reason="needs the lead's change to context.py / diagnose.py / report.py "
-                           "(H2 request: baseline mf for axle lists, left_out candidates)")
 def test_diagnosis_leaves_out_what_moving_forces_cannot_show(stiff_campaign, tmp_path):
-    """NEEDS THE LEAD'S CHANGE.  The default baseline (tmo) becomes mf for the axle list; the
-    candidates that need a vehicle or a wheel–rail contact are left out with their reason
-    (report.json left_out, report.md); bridge_stiffness is still named with its factor."""
+    """The default baseline (tmo) becomes mf for the axle list; the candidates that need a
+    vehicle or a wheel–rail contact are left out with their reason (report.json left_out,
+    report.md); bridge_stiffness is still named with its factor.  (The diagnosis's side:
+    context.baseline_setup, diagnose.diagnose, report.markdown.)"""
     from master.diagnosis.diagnose import diagnose
     asked = ["bridge_stiffness", "entry_step", "payload", "vehicle_dynamics"]
     report = diagnose(stiff_campaign, tmp_path / "out", scheduler="serial", candidates=asked,
