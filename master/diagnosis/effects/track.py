@@ -21,8 +21,13 @@ from ..model_setup import EffectError
 from ..sensitivity import BasisInputs, ProfileInputs
 from .base import ParameterRange, RailProfileEffect, no_bridge_parameters
 
-ENTRY_RAMP_M = 0.3              # the step's half-sine ramp (a nuisance)
-JOINT_LENGTH_M = 1.0            # the dipped zone of a joint (a nuisance)
+ENTRY_RAMP_M = 0.3              # the step's half-sine ramp (default; fitted as a nuisance)
+JOINT_LENGTH_M = 1.0            # the dipped zone of a joint (default; fitted as a nuisance)
+# Nuisance grids, physical ranges (not the field's): a step is ridden across within a few cm
+# (a sharp step, the wheel's own contact patch) up to a few metres (a transition wedge);
+# a dipped joint spans 0.3 m (a battered joint) to about 3 m (a dipped weld zone).
+RAMP_LENGTHS_M = (0.1, 0.2, 0.3, 0.6, 1.2, 2.4)
+JOINT_LENGTHS_M = (0.3, 0.5, 0.8, 1.2, 1.8, 2.7)
 JOINT_STARTS = 4
 IRREGULARITY_X_START_M = -15.0
 PROFILE_SPACING_M = 0.5
@@ -160,8 +165,11 @@ class EntryStepEffect(RailProfileEffect):
     """A step in rail level at the entry abutment joint.
 
     Applied: :class:`EntryStep` of ``height_m`` at x = 0 with a half-sine
-    ramp of ``ramp_m`` (0.3 m).  Fit: the response is linear in the height:
-    one extra response column per passage, one least-squares coefficient.
+    ramp of ``ramp_m`` (default 0.3 m).  Fit: the response is linear in the
+    height for a given ramp: one response column per ramp length of
+    :data:`RAMP_LENGTHS_M` (one multi-column run per passage), a least-squares
+    height for each, and the ramp of least calibration misfit, reported as the
+    nuisance ``ramp_m`` (a real step's ramp is not the model's 0.3 m).
     """
 
     id = "entry_step"
@@ -179,26 +187,49 @@ class EntryStepEffect(RailProfileEffect):
             raise no_bridge_parameters(part, f" at x = {part.x_m:g} m")
         return dict(entry_step_height_m=part.height_m, entry_step_ramp_m=part.ramp_m)
 
+    def calibrated_setup(self, setup, parameters, nuisance):
+        return self.apply(setup, {**parameters, **_lengths(nuisance, "ramp_m")})
+
     def fit(self, ctx) -> CandidateFit:
         require_rail_contact(ctx)
         obj = Objective(ctx, ctx.calibration)
         r = obj.baseline_residual()
-        X = obj.cols(obj.columns(ctx.setup, lambda p: ProfileInputs([EntryStep(UNIT_M)])))[:, 0]
+        # one column per ramp length of the grid (one multi-column run per passage): the
+        # height is linear for each, the ramp the one of least misfit
+        Xs = obj.cols(obj.columns(ctx.setup, lambda p: ProfileInputs(
+            [EntryStep(UNIT_M, 0.0, ramp) for ramp in RAMP_LENGTHS_M])))
         spec = self.parameter("height_m")
-        height = float(np.clip(UNIT_M * (X @ r) / (X @ X), spec.low, spec.high))
+        nn = np.einsum("ij,ij->j", Xs, Xs)
+        heights = np.clip(UNIT_M * (Xs.T @ r) / nn, spec.low, spec.high)
+        misfit = r @ r - 2 * heights / UNIT_M * (Xs.T @ r) + (heights / UNIT_M) ** 2 * nn
+        k = int(np.argmin(misfit))
+        X, height, ramp = Xs[:, k], float(heights[k]), RAMP_LENGTHS_M[k]
         e = r - X * height / UNIT_M
         cov = sandwich_covariance(obj, X[:, None] / UNIT_M, e)
-        setup = self.apply(ctx.setup, {"height_m": height})
+        setup = self.apply(ctx.setup, {"height_m": height, "ramp_m": ramp})
         return CandidateFit(self.id, {"height_m": height}, setup, float(np.sqrt(e @ e)),
                             obj.simulations, intervals={"height_m": value_interval(
-                                spec, height, math.sqrt(max(cov[0, 0], 0.0)))})
+                                spec, height, math.sqrt(max(cov[0, 0], 0.0)))},
+                            nuisance={"ramp_m": ramp},
+                            notes=f"ramp {ramp:g} m of {list(RAMP_LENGTHS_M)}")
+
+
+def _lengths(nuisance, key) -> dict:
+    """The fitted length nuisance ``key`` of a report's ``nuisance`` (absent: the default)."""
+    if not nuisance or nuisance.get(key) is None:
+        return {}
+    value = nuisance[key]
+    if isinstance(value, bool) or not isinstance(value, (int, float)) \
+            or not math.isfinite(value) or not value > 0:
+        raise EffectError(f"nuisance {key} = {value!r} must be a positive length [m]")
+    return {key: float(value)}
 
 
 class RailJointEffect(RailProfileEffect):
     """A dipped rail joint on the span.
 
     Applied: :class:`RailJoint`, a versine dip of ``depth_m`` and
-    ``length_m`` (1 m) centred at ``x_m`` on the span.
+    ``length_m`` (default 1 m) centred at ``x_m`` on the span.
 
     Fit: linear in the depth for a given position, but the response is
     dominated by short waves, so its correlation with the data is lost
@@ -206,9 +237,15 @@ class RailJointEffect(RailProfileEffect):
     times (every axle strikes the dip) in the residual's impact envelope
     gives :data:`JOINT_STARTS` candidate positions (no simulation), a scan of
     ±0.4 m at 5 cm around all of them (one multi-column run per calibration
-    passage) picks one, a scan of ±5 cm at 1 cm and a parabola refine it,
-    each position with a least-squares depth (≥ 0).
+    passage) picks one at 1 m length; then every length of
+    :data:`JOINT_LENGTHS_M` at ±0.3 m around it (one run) picks the dipped
+    zone's length (reported as the nuisance ``length_m``: a real joint's is
+    not the model's 1 m), and a scan of ±5 cm at 1 cm and a parabola refine
+    the position at that length, each position with a least-squares depth (≥ 0).
     """
+
+    def calibrated_setup(self, setup, parameters, nuisance):
+        return self.apply(setup, {**parameters, **_lengths(nuisance, "length_m")})
 
     id = "rail_joint"
     meaning = "a dipped rail joint on the span"
@@ -243,33 +280,42 @@ class RailJointEffect(RailProfileEffect):
         xs = np.arange(lo, hi, 0.02)
         starts = comb_peaks(xs, _joint_comb(ctx, obj.passages, xs), JOINT_STARTS, 1.0)
 
-        def scan(positions):
-            positions = np.clip(np.asarray(positions), lo, hi)
+        def scan(positions, lengths):
+            """(positions, misfit, depth [UNIT_M]) of a joint at every position × length
+            (``lengths`` scalar or per position): one multi-column run per passage."""
+            positions = np.clip(np.asarray(positions, dtype=float), lo, hi)
+            lengths = np.broadcast_to(np.asarray(lengths, dtype=float), positions.shape)
             X = obj.cols(obj.columns(ctx.setup, lambda p: ProfileInputs(
-                [RailJoint(x, UNIT_M, JOINT_LENGTH_M) for x in positions])))
+                [RailJoint(x, UNIT_M, length) for x, length in zip(positions, lengths)])))
             nn = np.einsum("ij,ij->j", X, X)
             amp = np.clip((X.T @ r) / nn, spec.low / UNIT_M, spec.high / UNIT_M)
             J = r @ r - 2 * amp * (X.T @ r) + amp ** 2 * nn
             return positions, J, amp
 
         wide = np.concatenate([s + np.linspace(-0.4, 0.4, 17) for s in starts])
-        pos, J, amp = scan(wide)
+        pos, J, amp = scan(wide, JOINT_LENGTH_M)
         k = int(np.argmin(J))
-        pos, J, amp = scan(pos[k] + np.linspace(-0.05, 0.05, 11))
+        # the dipped zone's length (a nuisance): every length of the grid around the best
+        # position (one run), then the position again at that length
+        near = np.tile(pos[k] + np.linspace(-0.3, 0.3, 7), len(JOINT_LENGTHS_M))
+        pos, J, amp = scan(near, np.repeat(JOINT_LENGTHS_M, 7))
+        k = int(np.argmin(J))
+        length = JOINT_LENGTHS_M[k // 7]
+        pos, J, amp = scan(pos[k] + np.linspace(-0.05, 0.05, 11), length)
         k = int(np.argmin(J))
         best = (float(J[k]), float(pos[k]), float(amp[k] * UNIT_M))
         if 0 < k < pos.size - 1 and J[k - 1] - 2 * J[k] + J[k + 1] > 0:
             step = pos[1] - pos[0]
             x_ref = float(pos[k] + 0.5 * step * (J[k - 1] - J[k + 1])
                           / (J[k - 1] - 2 * J[k] + J[k + 1]))
-            p_ref, J_ref, a_ref = scan([x_ref])
+            p_ref, J_ref, a_ref = scan([x_ref], length)
             if J_ref[0] < best[0]:
                 best = (float(J_ref[0]), float(p_ref[0]), float(a_ref[0] * UNIT_M))
         params = {"x_m": best[1], "depth_m": best[2]}
         # interval: Jacobian in (x, depth) from columns at x and x ± 1 cm (one more run each)
         dx = 0.01
         Xj = obj.cols(obj.columns(ctx.setup, lambda p: ProfileInputs(
-            [RailJoint(x, UNIT_M, JOINT_LENGTH_M) for x in (best[1] - dx, best[1], best[1] + dx)])))
+            [RailJoint(x, UNIT_M, length) for x in (best[1] - dx, best[1], best[1] + dx)])))
         depth_units = best[2] / UNIT_M
         J = np.column_stack([(Xj[:, 2] - Xj[:, 0]) / (2 * dx) * depth_units, Xj[:, 1] / UNIT_M])
         e = r - Xj[:, 1] * depth_units
@@ -278,10 +324,11 @@ class RailJointEffect(RailProfileEffect):
         x_spec = ParameterRange("x_m", "m", 0.0, span)
         intervals = {"x_m": value_interval(x_spec, best[1], sx),
                      "depth_m": value_interval(spec, best[2], sd)}
-        setup = self.apply(ctx.setup, params)
+        setup = self.apply(ctx.setup, {**params, "length_m": length})
         return CandidateFit(self.id, params, setup, math.sqrt(max(best[0], 0.0)),
-                            obj.simulations, intervals=intervals,
-                            notes=f"comb starts {[round(x, 2) for x in starts]} m")
+                            obj.simulations, intervals=intervals, nuisance={"length_m": length},
+                            notes=f"comb starts {[round(x, 2) for x in starts]} m; dipped "
+                                  f"length {length:g} m of {list(JOINT_LENGTHS_M)}")
 
 
 def _joint_comb(ctx, passages, positions_m: np.ndarray) -> np.ndarray:

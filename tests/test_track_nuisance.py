@@ -1,0 +1,63 @@
+"""The rail-level effects fit the shape nuisance a real track has: the entry step's ramp length and
+the dipped joint's length (master/diagnosis/effects/track.py), not the model's 0.3 m and 1 m.
+
+Records are the diagnosis's own model (linearised contact) with white noise, made with a ramp or
+a joint length on the fit's grid and one off it.
+"""
+import numpy as np
+import pytest
+
+from master.diagnosis.effects import CATALOGUE, apply_effect
+from master.diagnosis.effects.track import JOINT_LENGTHS_M, RAMP_LENGTHS_M
+from master.diagnosis.gap import gap_of
+from master.diagnosis.model_setup import EffectError
+from master.diagnosis.models import simulate
+from test_diagnosis_channels import V1, _clean, _context, _noisy, _setup
+
+
+@pytest.mark.parametrize("ramp_m, expected", [(1.2, 1.2), (2.0, 2.4)])
+def test_entry_step_fits_its_ramp_length(ramp_m, expected):
+    base, sensors = _setup("KO30", "R")
+    truth = apply_effect(base, "entry_step", {"height_m": 0.005, "ramp_m": ramp_m})
+    ctx = _context(base, sensors, _noisy(_clean(truth, sensors, V1, (40, 60)), V1, seed=3))
+    fit = CATALOGUE["entry_step"].fit(ctx)
+    assert fit.nuisance["ramp_m"] == expected
+    assert fit.parameters["height_m"] == pytest.approx(0.005, rel=0.1 if ramp_m == expected else 0.2)
+    # the model the report's parameters and nuisance rebuild is the fitted one
+    again = CATALOGUE["entry_step"].calibrated_setup(base, fit.parameters, fit.nuisance)
+    assert again.profile.ramp_m == fit.setup.profile.ramp_m == expected
+    # with the model's 0.3 m ramp (no nuisance) the same height fits the records worse
+    fixed = CATALOGUE["entry_step"].calibrated_setup(base, fit.parameters, {})
+    assert fixed.profile.ramp_m == 0.3
+    held = ctx.passages
+    assert gap_of(held, [simulate(again, p) for p in held]) \
+        < gap_of(held, [simulate(fixed, p) for p in held])
+
+
+def test_rail_joint_fits_its_dipped_length():
+    base, sensors = _setup("KO30", "R")
+    truth = apply_effect(base, "rail_joint", {"x_m": 12.3, "depth_m": 0.004, "length_m": 1.8})
+    ctx = _context(base, sensors, _noisy(_clean(truth, sensors, V1, (40, 60)), V1, seed=4))
+    fit = CATALOGUE["rail_joint"].fit(ctx)
+    assert fit.nuisance["length_m"] == 1.8
+    assert fit.parameters["x_m"] == pytest.approx(12.3, abs=0.05)
+    assert fit.parameters["depth_m"] == pytest.approx(0.004, rel=0.1)
+    lo, hi = fit.intervals["depth_m"]
+    assert lo <= 0.004 <= hi
+    again = CATALOGUE["rail_joint"].calibrated_setup(base, fit.parameters, fit.nuisance)
+    assert again.profile.length_m == 1.8
+
+
+def test_the_grids_are_physical_lengths():
+    assert RAMP_LENGTHS_M == tuple(sorted(RAMP_LENGTHS_M)) and 0.3 in RAMP_LENGTHS_M
+    assert JOINT_LENGTHS_M == tuple(sorted(JOINT_LENGTHS_M)) and JOINT_LENGTHS_M[0] > 0
+
+
+@pytest.mark.parametrize("bad", [0.0, -1.0, float("nan"), "long", True])
+def test_a_bad_length_nuisance_is_refused_by_name(bad):
+    base, _ = _setup("KO30", "R")
+    with pytest.raises(EffectError, match="nuisance length_m"):
+        CATALOGUE["rail_joint"].calibrated_setup(base, {"x_m": 10.0, "depth_m": 0.002},
+                                                 {"length_m": bad})
+    with pytest.raises(EffectError, match="nuisance ramp_m"):
+        CATALOGUE["entry_step"].calibrated_setup(base, {"height_m": 0.002}, {"ramp_m": bad})
