@@ -388,7 +388,9 @@ def test_diagnosis_names_bridge_stiffness_under_moving_forces(stiff_campaign):
     low, high = found["intervals"]["factor"]
     assert low < found["parameters"]["factor"] < high
     assert report["gap"]["holdout_after"] < 0.1 * report["gap"]["holdout_before"]
-    assert report["passages"][0]["train"] == {"preset": "axles", "composition": "four"}
+    train = report["passages"][0]["train"]      # the axle list itself, as campaign.json has it
+    assert train["name"] == "four" and len(train["axles"]) == 4
+    assert all(a["load_N"] > 0 for a in train["axles"]) and train["axles"][0]["x_m"] == 0.0
 
 
 def test_diagnosis_leaves_out_what_moving_forces_cannot_show(stiff_campaign, tmp_path):

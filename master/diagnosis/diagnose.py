@@ -37,7 +37,7 @@ from vehicle_fmu import LOAD_MODELS
 
 from ..errors import VbiError
 from .calibrate import NotApplicable
-from .campaign import read_campaign
+from .campaign import read_campaign, train_table
 from .context import prepare_context
 from .decide import Search, Thresholds, forward_select, score_candidates
 from .effects import CATALOGUE, get_effect
@@ -314,8 +314,10 @@ def _passage_conditions(campaign, ctx) -> list:
     """Per passage: speed, role and the conditions the fits used (train, temperature, …)."""
     out = []
     for k, (p, q) in enumerate(zip(campaign.passages, ctx.passages)):
+        train = ctx.setup.train_for(k)
         out.append({"id": p.id, "role": q.role, "speed_kmh": p.speed_kmh,
-                    "train": {"preset": p.train_preset, "composition": p.composition},
+                    "train": ({"preset": p.train_preset, "composition": p.composition}
+                              if train.axles is None else train_table(train)),
                     "temperature_c": p.temperature_c, "conditions": dict(p.conditions)})
     return out
 
