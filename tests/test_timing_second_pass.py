@@ -112,3 +112,71 @@ def test_retimed_needs_the_records_as_measured(case):
                         converge=False, timing=False)
     with pytest.raises(ValueError, match="timing=False"):
         ctx.retimed(truth, ["bridge_stiffness"])
+
+
+# -- the diagnosis's rule (diagnose._second_timing_pass) ------------------------------------
+def _serial():
+    from master.fanout import fan_out
+    return fan_out(1, "serial")
+
+
+def test_diagnosis_takes_the_second_pass_when_the_first_was_not_applied(case):
+    from master.diagnosis.diagnose import _second_timing_pass
+    base, truth, ctx = case
+    found = [{"effect": "bridge_stiffness", "parameters": {"factor": FACTOR}}]
+    ex = _serial()
+    try:
+        retimed = _second_timing_pass(ctx, ex, ["bridge_stiffness"], found)
+    finally:
+        ex.close()
+    assert retimed is not None
+    assert retimed.timing["pass"] == 2 and retimed.timing["first_pass_verdicts"] == \
+        ["bridge_stiffness"]
+    assert "second_pass" not in ctx.timing
+
+
+def _applied_first(factor, seed):
+    base, sensors = _base()
+    truth = apply_effect(base, "bridge_stiffness", {"factor": factor})
+    ctx = build_context("applied-first", base, sensors, _records(truth, seed=seed),
+                        converge=False)
+    assert ctx.timing["applied"], ctx.timing["reason"]
+    return ctx
+
+
+def _second(ctx, factor):
+    from master.diagnosis.diagnose import _second_timing_pass
+    ex = _serial()
+    try:
+        return _second_timing_pass(ctx, ex, ["bridge_stiffness"],
+                                   [{"effect": "bridge_stiffness", "parameters": {"factor": factor}}])
+    finally:
+        ex.close()
+
+
+def test_an_applied_first_pass_that_a_second_does_not_beat_stands():
+    """A span 0.1 % stiffer behind chain delays: the first pass (against the baseline) is
+    applied — timing is nearly all of the misfit — and re-timing against the stiffer model
+    gains less than RETIME_GAIN: the first pass stands, the attempt is reported."""
+    ctx = _applied_first(0.999, seed=23)
+    assert _second(ctx, 0.999) is None
+    second = ctx.timing["second_pass"]
+    assert second["pass"] == 2 and "not taken" in second["reason"]
+    assert second["gap_with_first_pass_timing"] > 0
+
+
+def test_an_applied_first_pass_biased_by_an_effect_is_retimed():
+    """A span 1 % stiffer: the first pass is still applied, but its delays absorb part of the
+    stiffness (the mid-span displacement's 6.2 ms read as ~9.6 ms); against the stiffer model
+    the second pass finds the chain's delays and is taken."""
+    ctx = _applied_first(0.99, seed=23)
+    first = np.array([ctx.timing["delays_s"][f"{s}.{q}"] for s, q in CHANNELS])
+    assert np.max(np.abs(first - DELAYS_S)) > 2e-3
+    retimed = _second(ctx, 0.99)
+    assert retimed is not None
+    second = np.array([retimed.timing["delays_s"][f"{s}.{q}"] for s, q in CHANNELS])
+    # within 0.5 ms (the first pass: > 2 ms off), and the channels' relative delays to 0.1 ms
+    assert np.max(np.abs(second - DELAYS_S)) < 0.5e-3, second
+    assert np.ptp((second - DELAYS_S)) < 0.1e-3, second
+    assert retimed.timing["baseline_gap_after"] ** 2 < \
+        0.8 * retimed.timing["gap_with_first_pass_timing"] ** 2

@@ -42,12 +42,16 @@ from .context import prepare_context
 from .decide import Search, Thresholds, forward_select, score_candidates
 from .effects import CATALOGUE, get_effect
 from ..fanout import fan_out
+from .gap import gap_of
 from .holdout_bootstrap import holdout_intervals
 from .models import simulate
 
 log = logging.getLogger(__name__)
 
 REPORT_FORMAT = "vbi-diagnosis/2"
+# A second timing pass after a first one that was applied is taken only when it lowers the
+# found model's gap² by this fraction (METHOD.md §5.1).
+RETIME_GAIN = 0.2
 # The catalogue's order: slow candidates first, so that two workers finish together.
 CANDIDATE_ORDER = tuple(CATALOGUE)
 
@@ -182,19 +186,12 @@ def diagnose(campaign_dir, out_dir=None, baseline_model: str = "tmo",
     try:
         run = _search(ctx, ex, effects, thresholds)
         found = [v["candidate"] for v in run["decision"].get("verdicts", [])]
-        if found and ctx.timing and not ctx.timing.get("applied"):
-            # timing not calibrated against the baseline (its misfit was not mostly timing):
-            # calibrate it against the model with the effects found, and where timing is now
-            # most of the misfit, search again on the re-timed records (METHOD.md §5.1)
-            names = [c["effect"] for c in found]
-            retimed, report = ctx.retimed(_ModelSearch(ctx, ex, effects).setup_of(found), names)
-            if retimed is None:
-                ctx.timing = {**ctx.timing, "second_pass": report}
-            else:
+        if found and ctx.untimed:
+            retimed = _second_timing_pass(ctx, ex, effects, found)
+            if retimed is not None:
                 first = run
                 ctx = retimed
-                ctx.timing = {**ctx.timing, "first_pass_verdicts": names,
-                              "first_pass_verdict": first["decision"]["verdict"]}
+                ctx.timing = {**ctx.timing, "first_pass_verdict": first["decision"]["verdict"]}
                 run = _search(ctx, ex, effects, thresholds)
                 for key in ("baseline_s", "candidates_s", "forward_selection_s"):
                     run["times"][key] += first["times"][key]
@@ -222,6 +219,36 @@ def diagnose(campaign_dir, out_dir=None, baseline_model: str = "tmo",
     log.info("campaign %s: verdict %s in %.1f s", campaign.name, report["verdict"],
              report["runtime"]["total_s"])
     return report
+
+
+def _second_timing_pass(ctx, ex, effects, found):
+    """The context re-timed against the model with the effects ``found`` (candidate dicts),
+    or None (then ``ctx.timing`` gets the attempt under ``second_pass``); METHOD.md §5.1.
+
+    Where the first calibration (against the baseline) was not applied, the second is
+    taken when its own rule accepts it.  Where the first was applied, it was fitted with the
+    effects' misfit in the records; the second is taken only when it also lowers the found
+    model's gap² by :data:`RETIME_GAIN` against the first calibration's records.
+    """
+    names = [c["effect"] for c in found]
+    setup = _ModelSearch(ctx, ex, effects).setup_of(found)
+    retimed, report = ctx.retimed(setup, names)
+    if retimed is not None and ctx.timing.get("applied"):
+        sims = ex.map(_prediction_task, [(setup, i) for i in range(len(ctx.passages))],
+                      shared=ctx)
+        g_first = float(gap_of(ctx.passages, sims))
+        g_second = float(report["baseline_gap_after"])
+        report = {**report, "gap_with_first_pass_timing": g_first}
+        if g_second ** 2 > (1.0 - RETIME_GAIN) * g_first ** 2:
+            retimed = None
+            report["reason"] = (f"not taken: against the model with {' + '.join(names)} the "
+                                f"re-timed records' gap {g_second:.4g} is not {RETIME_GAIN:.0%} "
+                                f"(in gap²) below the first pass's {g_first:.4g}")
+    if retimed is None:
+        ctx.timing = {**ctx.timing, "second_pass": report}
+        return None
+    retimed.timing = {**report, "first_pass_verdicts": names}
+    return retimed
 
 
 def _search(ctx, ex, effects, thresholds) -> dict:
