@@ -238,7 +238,7 @@ class RailJointEffect(RailProfileEffect):
     gives :data:`JOINT_STARTS` candidate positions (no simulation), a scan of
     ±0.4 m at 5 cm around all of them (one multi-column run per calibration
     passage) picks one at 1 m length; then every length of
-    :data:`JOINT_LENGTHS_M` at ±0.3 m around it (one run) picks the dipped
+    :data:`JOINT_LENGTHS_M` at ±0.2 m around it (one run) picks the dipped
     zone's length (reported as the nuisance ``length_m``: a real joint's is
     not the model's 1 m), and a scan of ±5 cm at 1 cm and a parabola refine
     the position at that length, each position with a least-squares depth (≥ 0).
@@ -297,10 +297,10 @@ class RailJointEffect(RailProfileEffect):
         k = int(np.argmin(J))
         # the dipped zone's length (a nuisance): every length of the grid around the best
         # position (one run), then the position again at that length
-        near = np.tile(pos[k] + np.linspace(-0.3, 0.3, 7), len(JOINT_LENGTHS_M))
-        pos, J, amp = scan(near, np.repeat(JOINT_LENGTHS_M, 7))
+        near = np.tile(pos[k] + np.linspace(-0.2, 0.2, 5), len(JOINT_LENGTHS_M))
+        pos, J, amp = scan(near, np.repeat(JOINT_LENGTHS_M, 5))
         k = int(np.argmin(J))
-        length = JOINT_LENGTHS_M[k // 7]
+        length = JOINT_LENGTHS_M[k // 5]
         pos, J, amp = scan(pos[k] + np.linspace(-0.05, 0.05, 11), length)
         k = int(np.argmin(J))
         best = (float(J[k]), float(pos[k]), float(amp[k] * UNIT_M))
