@@ -5,8 +5,6 @@ applied, and against the model with that effect it finds the chain delays again.
 The records here are the diagnosis's own moving-force model with a stiffer span, each channel
 delayed by a known amount and with white noise: what the machinery must recover.
 """
-from dataclasses import dataclass
-
 import numpy as np
 import pytest
 
@@ -17,23 +15,12 @@ from master.diagnosis.effects import apply_effect
 from master.diagnosis.model_setup import ModelSetup, passage_scenario
 from master.diagnosis.timing import delayed
 from master.reference.monolithic import run_monolithic
+from test_diagnosis_channels import Record
 
 CHANNELS = (("mid", "displacement"), ("mid", "acceleration"), ("q1", "acceleration"))
 DELAYS_S = np.array([0.0062, 0.0031, 0.0124])     # per channel: a chain's latency
 SPEEDS_KMH = (31.0, 44.0, 57.0)
 FACTOR = 0.85                                      # EI of the "real" span / the model's
-
-
-@dataclass
-class Record:
-    id: str
-    speed_kmh: float
-    role: object
-    time_s: np.ndarray
-    signals: np.ndarray
-    channels: tuple
-    temperature_c: object = None
-    train: object = None
 
 
 def _base():
