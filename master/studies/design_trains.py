@@ -378,7 +378,8 @@ def comparison_line(diff: SolverDifference) -> str:
             + (f", {diff.unpaired} not" if diff.unpaired else "") + ", every sensor): max "
             f"relative difference of the peak deck acceleration "
             f"{value(diff.acceleration, diff.acceleration_at)}, of the max displacement "
-            f"{value(diff.displacement, diff.displacement_at)}.")
+            f"{value(diff.displacement, diff.displacement_at)} (the table keeps 9 significant "
+            "digits: below about 1e-8 a difference is the rounding of the two values).")
 
 
 def upgrade_legacy_table(path: Path) -> int | None:
