@@ -118,7 +118,7 @@ def markdown(report: dict) -> str:
         for p in conditions:
             other = ", ".join(f"{k} = {_fmt(v, '.4g')}" for k, v in p["conditions"].items())
             lines.append(f"| {p['id']} | {p['role']} | {p['speed_kmh']:g} | "
-                         f"{p['train']['preset']} {p['train']['composition']} | "
+                         f"{_train_words(p['train'])} | "
                          f"{_fmt(p['temperature_c'], '.3g')} | {other or '–'} |")
     timing = r.get("model", {}).get("measurement_timing")
     if isinstance(timing, dict) and timing:
@@ -135,6 +135,15 @@ def markdown(report: dict) -> str:
                       f"{timing.get('baseline_gap_after', float('nan')):.4f}"
                       + (f"; at the bounds: {', '.join(timing['at_bound'])}"
                          if timing.get("at_bound") else "")]
+        if timing.get("pass") == 2:
+            lines += ["", "Second pass: calibrated against the model with "
+                          f"{' + '.join(f'`{e}`' for e in timing.get('fitted_on_top_of', []))} "
+                          f"found by a first search (verdict `{timing.get('first_pass_verdict')}`)"
+                          f"; the search was repeated on the re-timed records. First pass: "
+                          f"{timing.get('first_pass', {}).get('reason', '?')}"]
+        elif isinstance(timing.get("second_pass"), dict):
+            lines += ["", "Second pass (against the model with the effects found) not taken: "
+                          f"{timing['second_pass'].get('reason', '?')}"]
     if r.get("model", {}).get("damping_law"):
         lines += ["", f"Damping law of the diagnosis model: {r['model']['damping_law']}."]
     conv = r.get("model", {}).get("convergence")
@@ -202,3 +211,11 @@ def write_outputs(out_dir: Path, report: dict, ctx, bd, scored, decision, figure
     holdout_overlay(out_dir / "holdout_overlay.png", p, base, enriched, label, channels, sensors)
     intervals_figure(out_dir / "intervals.png", report)
     log.info("wrote %s", out_dir)
+
+
+def _train_words(train: dict) -> str:
+    """A report's passage train table in words: ``EN57 RSSR``, ``HSLM-A4``, or an axle
+    list's name and axle count."""
+    if "axles" in train:
+        return f"{train.get('name', 'axle list')} ({len(train['axles'])} axles)"
+    return " ".join(str(train[k]) for k in ("preset", "composition") if k in train)
