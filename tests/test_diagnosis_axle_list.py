@@ -411,3 +411,18 @@ def test_diagnosis_leaves_out_what_moving_forces_cannot_show(stiff_campaign, tmp
     assert report["verdicts"][0]["parameters"]["factor"] == pytest.approx(1.2, rel=0.01)
     text = (tmp_path / "out" / "report.md").read_text()
     assert "Left out" in text and all(f"`{e}`" in text for e in left)
+    # the report's passage table names the axle list (a train table without preset/composition)
+    assert "four (4 axles)" in text
+    # report.md says which timing pass the diagnosis stands on (rendered from this report with
+    # each of the three timing outcomes)
+    from master.diagnosis.report import markdown
+    first = dict(report["model"]["measurement_timing"])
+    taken = {**first, "pass": 2, "fitted_on_top_of": ["bridge_stiffness"],
+             "first_pass_verdict": "bridge_stiffness", "first_pass": {"reason": "FIRST-REASON"}}
+    refused = {**first, "pass": 1, "second_pass": {"reason": "NOT-TAKEN-REASON"}}
+    for timing, words in ((taken, ["Second pass: calibrated", "`bridge_stiffness`",
+                                   "FIRST-REASON"]),
+                          (refused, ["Second pass (against the model with the effects found) "
+                                     "not taken: NOT-TAKEN-REASON"])):
+        md = markdown({**report, "model": {**report["model"], "measurement_timing": timing}})
+        assert all(w in md for w in words), (words, md)
