@@ -318,8 +318,10 @@ def two_effect_report(tmp_path_factory):
                [("entry_step", {"height_m": 0.005}), ("payload", {"mass_per_car_kg": 8000.0})],
                seed=3, settings=FieldSettings(lead_s=1.2, tail_s=2.05, substeps=2))
     out = root / "diagnosis"
+    # the old field has no sensor chain: its timing is taken as exact (the decision is the subject)
     report = diagnose(folder, out, scheduler="serial",
-                      candidates=["entry_step", "payload", "damping"], check_fmus=False)
+                      candidates=["entry_step", "payload", "damping"], check_fmus=False,
+                      timing=False)
     return report, out
 
 

@@ -506,9 +506,9 @@ def test_diagnosis_names_bridge_stiffness_on_two_fields(tmp_path):
     folder = tmp_path / "stiff"
     synthesize(folder, span, "R", (140, 160, 180), [("bridge_stiffness", {"factor": 1.25})], 2,
                CHEAP, sensors=["f1:6:disp,acc", "f2:19.5:disp,acc", "q:9:acc"])
-    report = diagnose(folder, None, scheduler="serial",
+    report = diagnose(folder, None, scheduler="serial",      # old field: no chain to calibrate
                       candidates=["bridge_stiffness", "damping", "entry_step"],
-                      figures=False, check_fmus=False)
+                      figures=False, check_fmus=False, timing=False)
     assert report["verdict"] == "bridge_stiffness", report["candidates"]
     assert [v["effect"] for v in report["verdicts"]] == ["bridge_stiffness"]
     found = report["verdicts"][0]

@@ -72,7 +72,7 @@ def test_a_failing_candidate_is_reported_and_the_others_finish(step_campaign, mo
         raise RuntimeError("simulated solver blow-up")
     monkeypatch.setattr(CATALOGUE["damping"], "fit", broken)
     report = diagnose(step_campaign, None, scheduler="serial", candidates=["damping", "entry_step"],
-                      check_fmus=False)
+                      check_fmus=False, timing=False)
     failed = [c for c in report["candidates"] if c["effect"] == "damping"]
     assert failed and failed[0]["status"] == "failed" and "blow-up" in failed[0]["error"]
     assert failed[0]["holdout_after"] is None
@@ -82,9 +82,12 @@ def test_a_failing_candidate_is_reported_and_the_others_finish(step_campaign, mo
 def test_no_effect_gives_no_verdict(tmp_path):
     folder = tmp_path / "clean"
     synthesize(folder, "KO30", "RS", (40, 60), (), seed=5)
+    # the old field has no sensor chain to calibrate: its records' timing is taken as exact
     report = diagnose(folder, None, scheduler="serial", candidates=["entry_step", "damping"],
-                      check_fmus=False)
+                      check_fmus=False, timing=False)
     assert report["verdict"] == "none" and report["verdicts"] == []
+    timing = report["model"]["measurement_timing"]
+    assert timing["pass"] == 0 and not timing["applied"] and "not run" in timing["reason"]
     assert report["gap"]["holdout_after"] == report["gap"]["holdout_before"]
 
 
@@ -104,7 +107,7 @@ def test_column_responses_superpose_exactly():
 def test_fmus_are_consistent_with_the_reference_on_the_verdict(step_campaign, built_fmus):
     """The entry step's before/after gaps from the FMUs equal the monolithic ones."""
     report = diagnose(step_campaign, None, scheduler="serial", candidates=["entry_step"],
-                      figures=False, fmu_dir=built_fmus)
+                      figures=False, fmu_dir=built_fmus, timing=False)
     conf = report["cosim_confirmation"]
     assert report["verdict"] == "entry_step" and conf["status"] == "ok", conf
     assert conf["holdout_before"] == pytest.approx(report["gap"]["holdout_before"], rel=1e-6)
@@ -119,7 +122,7 @@ def test_fmus_missing_an_effect_disagree_with_the_reference(step_campaign, built
     from master.diagnosis import consistency
     monkeypatch.setattr(consistency, "fmu_parameters", lambda setup, passage_index=0: {})
     report = diagnose(step_campaign, None, scheduler="serial", candidates=["entry_step"],
-                      figures=False, fmu_dir=built_fmus)
+                      figures=False, fmu_dir=built_fmus, timing=False)
     conf = report["cosim_confirmation"]
     assert report["verdict"] == "entry_step" and conf["status"] == "disagrees", conf
     assert conf["max_relative_difference"]["acceleration"] > 1e-3
@@ -140,3 +143,20 @@ def test_fmu_parameters_of_model_setups():
         bridge_fmu_parameters(BSplineProfile(-20.0, 0.5, np.zeros(257)))
     with pytest.raises(NoFmuParameters, match="EntryStep"):
         bridge_fmu_parameters(EntryStep(0.002, x_m=3.0))
+
+
+def test_the_no_timing_flag_reaches_the_diagnosis(monkeypatch, tmp_path):
+    import master.diagnosis.diagnose as module
+
+    class Called(Exception):
+        pass
+
+    def fake(*args, **kwargs):
+        raise Called(kwargs)
+
+    monkeypatch.setattr(module, "diagnose", fake)
+    for flags, expected in (([], True), (["--no-timing"], False)):
+        args = _parser().parse_args(["diagnose", str(tmp_path), *flags])
+        with pytest.raises(Called) as got:
+            args.execute(args)
+        assert got.value.args[0]["timing"] is expected

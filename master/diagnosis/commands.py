@@ -138,7 +138,7 @@ def diagnose_main(args) -> int:
                       scheduler=args.scheduler, workers=args.workers,
                       candidates=args.candidates.split(",") if args.candidates else None,
                       figures=not args.no_figures, check_fmus=not args.no_fmu_check,
-                      fmu_dir=args.fmu_dir)
+                      fmu_dir=args.fmu_dir, timing=not args.no_timing)
     print(report_summary(report))
     print(f"wrote {out / 'report.json'}, {out / 'report.md'} and figures "
           f"({report['runtime']['total_s']:.0f} s)")
@@ -285,6 +285,10 @@ def add_diagnosis_parsers(subparsers) -> None:
                           "reference on the verdict's held-out passages")
     dia.add_argument("--fmu-dir", default=None,
                      help="folder of the built FMUs for the consistency check (default: fmus/)")
+    dia.add_argument("--no-timing", action="store_true",
+                     help="take the records' timing as exact: no calibration of channel delays "
+                          "and passage speeds (METHOD.md §1), e.g. for a synchronised, "
+                          "delay-compensated acquisition")
     dia.set_defaults(execute=diagnose_main)
 
     bl = subparsers.add_parser("blind", help="blind test of the diagnosis on hidden truths")

@@ -299,6 +299,10 @@ def build_context(campaign: str, setup: ModelSetup, sensors, records, converge: 
                  ", ".join(f"{d * 1e3:.2f}" for d in calibration.delays_s),
                  ", ".join(f"{f:.4f}" for f in calibration.speed_factors),
                  calibration.gap_before, calibration.gap_after)
+    else:
+        ctx.timing = {"applied": False, "pass": 0,
+                      "reason": "not run: the records' timing is taken as exact (timing "
+                                "calibration switched off)"}
     log.info("campaign %s: %d passages, %d channels, calibration %s, held out %s (%s); "
              "f1 = %.3f Hz; model step %.4g s (%s)", name, len(passages), len(channels),
              [passages[i].id for i in cal], [passages[i].id for i in val], how, f1,

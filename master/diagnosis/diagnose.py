@@ -149,7 +149,8 @@ def run_candidate(ctx, effect_id: str) -> dict:
 def diagnose(campaign_dir, out_dir=None, baseline_model: str = "tmo",
              scheduler: str | None = None, workers: int = 2, candidates=None,
              figures: bool = True, check_fmus: bool = True,
-             thresholds: Thresholds = Thresholds(), executor=None, fmu_dir=None) -> dict:
+             thresholds: Thresholds = Thresholds(), executor=None, fmu_dir=None,
+             timing: bool = True) -> dict:
     """Diagnose the campaign in ``campaign_dir``; writes ``out_dir`` if given; returns the report.
 
     ``scheduler``: None (local dask cluster of ``workers`` processes), an
@@ -157,7 +158,9 @@ def diagnose(campaign_dir, out_dir=None, baseline_model: str = "tmo",
     (default: the whole catalogue).  ``executor``: a :class:`master.fanout.FanOut`
     to reuse (overrides ``scheduler``).  ``check_fmus``: run the consistency check of
     the FMUs against the monolithic reference; ``fmu_dir``: the built FMUs
-    it uses (default ``fmus/``, built when stale).
+    it uses (default ``fmus/``, built when stale).  ``timing`` False: the records'
+    timing is taken as exact (no calibration, no second pass; a campaign whose
+    acquisition is synchronised and delay-compensated, or a synthetic one without a chain).
     """
     t0 = time.perf_counter()
     if baseline_model not in LOAD_MODELS:
@@ -168,7 +171,7 @@ def diagnose(campaign_dir, out_dir=None, baseline_model: str = "tmo",
     unknown = [e for e in effects if e not in CATALOGUE]
     if unknown:
         raise DiagnosisError(f"unknown candidate effects {unknown} (known: {sorted(CATALOGUE)})")
-    ctx = prepare_context(campaign, baseline_model)
+    ctx = prepare_context(campaign, baseline_model, timing=timing)
     # candidates this campaign cannot show whatever the records (an axle-list train runs as
     # moving forces: no vehicle, no wheel-rail contact): left out, listed in the report
     left_out = [{"effect": e, "reason": why} for e in effects
