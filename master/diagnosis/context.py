@@ -133,7 +133,7 @@ class DiagnosisContext:
     def retimed(self, setup: ModelSetup, on_top_of) -> tuple:
         """(context, timing report) with the measurement timing calibrated again, against
         ``setup`` — the baseline with the effects ``on_top_of`` (ids) found — instead of
-        the baseline alone (:mod:`.timing`, second pass, METHOD.md §5.1).
+        the baseline alone (:mod:`.timing`, second pass, METHOD.md §1).
 
         The calibration starts from the passages as measured (``untimed``), so the first
         pass's values do not carry over.  The context is None when that calibration is

@@ -15,6 +15,9 @@ Steps (method in ``METHOD.md``):
    not yet found (nor confounded with one found) are fitted again on top of
    the effects found (:func:`.decide.forward_select`, at most
    ``Thresholds.max_effects`` effects);
+   where effects are found, the measurement timing is calibrated again against the
+   model with them and, where that is taken, steps 3–5 run again on the re-timed
+   records (:func:`_second_timing_pass`);
 6. 90 % intervals of the held-out gaps, shrink and shares by a block
    bootstrap of the held-out residuals (:mod:`.holdout_bootstrap`);
 7. the consistency check of the FMUs against the monolithic reference on the
@@ -50,7 +53,7 @@ log = logging.getLogger(__name__)
 
 REPORT_FORMAT = "vbi-diagnosis/2"
 # A second timing pass after a first one that was applied is taken only when it lowers the
-# found model's gap² by this fraction (METHOD.md §5.1).
+# found model's gap² by this fraction (METHOD.md §1, "Second pass").
 RETIME_GAIN = 0.2
 # The catalogue's order: slow candidates first, so that two workers finish together.
 CANDIDATE_ORDER = tuple(CATALOGUE)
@@ -226,7 +229,8 @@ def diagnose(campaign_dir, out_dir=None, baseline_model: str = "tmo",
 
 def _second_timing_pass(ctx, ex, effects, found):
     """The context re-timed against the model with the effects ``found`` (candidate dicts),
-    or None (then ``ctx.timing`` gets the attempt under ``second_pass``); METHOD.md §5.1.
+    or None (then ``ctx.timing`` gets the attempt under ``second_pass``); METHOD.md §1,
+    "Second pass".
 
     Where the first calibration (against the baseline) was not applied, the second is
     taken when its own rule accepts it.  Where the first was applied, it was fitted with the
