@@ -88,6 +88,8 @@ def test_no_effect_gives_no_verdict(tmp_path):
     assert report["verdict"] == "none" and report["verdicts"] == []
     timing = report["model"]["measurement_timing"]
     assert timing["pass"] == 0 and not timing["applied"] and "not run" in timing["reason"]
+    from master.diagnosis.report import markdown
+    assert "timing is taken as exact" in markdown(report)
     assert report["gap"]["holdout_after"] == report["gap"]["holdout_before"]
 
 
@@ -149,7 +151,7 @@ def test_the_no_timing_flag_reaches_the_diagnosis(monkeypatch, tmp_path):
     import master.diagnosis.diagnose as module
 
     class Called(Exception):
-        pass
+        """Raised by the stand-in diagnosis with the keyword arguments it was given."""
 
     def fake(*args, **kwargs):
         raise Called(kwargs)

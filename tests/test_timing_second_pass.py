@@ -107,18 +107,26 @@ def _serial():
     return fan_out(1, "serial")
 
 
-def test_diagnosis_takes_the_second_pass_when_the_first_was_not_applied(case):
+def _second(ctx, factor):
+    """diagnose's second pass after a first search that found bridge_stiffness ``factor``."""
     from master.diagnosis.diagnose import _second_timing_pass
-    base, truth, ctx = case
-    found = [{"effect": "bridge_stiffness", "parameters": {"factor": FACTOR}}]
+    decision = {"verdict": "bridge_stiffness", "verdicts": [
+        {"effect": "bridge_stiffness",
+         "candidate": {"effect": "bridge_stiffness", "parameters": {"factor": factor}}}]}
     ex = _serial()
     try:
-        retimed = _second_timing_pass(ctx, ex, ["bridge_stiffness"], found)
+        return _second_timing_pass(ctx, ex, ["bridge_stiffness"], decision)
     finally:
         ex.close()
+
+
+def test_diagnosis_takes_the_second_pass_when_the_first_was_not_applied(case):
+    base, truth, ctx = case
+    retimed = _second(ctx, FACTOR)
     assert retimed is not None
-    assert retimed.timing["pass"] == 2 and retimed.timing["first_pass_verdicts"] == \
-        ["bridge_stiffness"]
+    assert retimed.timing["pass"] == 2
+    assert retimed.timing["first_pass_verdicts"] == ["bridge_stiffness"]
+    assert retimed.timing["first_pass_verdict"] == "bridge_stiffness"
     assert "second_pass" not in ctx.timing
 
 
@@ -129,16 +137,6 @@ def _applied_first(factor, seed):
                         converge=False)
     assert ctx.timing["applied"], ctx.timing["reason"]
     return ctx
-
-
-def _second(ctx, factor):
-    from master.diagnosis.diagnose import _second_timing_pass
-    ex = _serial()
-    try:
-        return _second_timing_pass(ctx, ex, ["bridge_stiffness"],
-                                   [{"effect": "bridge_stiffness", "parameters": {"factor": factor}}])
-    finally:
-        ex.close()
 
 
 def test_an_applied_first_pass_that_a_second_does_not_beat_stands():

@@ -191,13 +191,11 @@ def diagnose(campaign_dir, out_dir=None, baseline_model: str = "tmo",
     ex = executor if executor is not None else fan_out(workers, scheduler)
     try:
         run = _search(ctx, ex, effects, thresholds)
-        found = [v["candidate"] for v in run["decision"].get("verdicts", [])]
-        if found and ctx.untimed:
-            retimed = _second_timing_pass(ctx, ex, effects, found)
+        if run["decision"].get("verdicts") and ctx.untimed:
+            retimed = _second_timing_pass(ctx, ex, effects, run["decision"])
             if retimed is not None:
                 first = run
                 ctx = retimed
-                ctx.timing = {**ctx.timing, "first_pass_verdict": first["decision"]["verdict"]}
                 run = _search(ctx, ex, effects, thresholds)
                 for key in ("baseline_s", "candidates_s", "forward_selection_s"):
                     run["times"][key] += first["times"][key]
@@ -227,16 +225,17 @@ def diagnose(campaign_dir, out_dir=None, baseline_model: str = "tmo",
     return report
 
 
-def _second_timing_pass(ctx, ex, effects, found):
-    """The context re-timed against the model with the effects ``found`` (candidate dicts),
-    or None (then ``ctx.timing`` gets the attempt under ``second_pass``); METHOD.md §1,
-    "Second pass".
+def _second_timing_pass(ctx, ex, effects, decision):
+    """The context re-timed against the model with the effects a first search found
+    (``decision``: its :func:`.decide.forward_select` result), or None (then ``ctx.timing``
+    gets the attempt under ``second_pass``); METHOD.md §1, "Second pass".
 
     Where the first calibration (against the baseline) was not applied, the second is
     taken when its own rule accepts it.  Where the first was applied, it was fitted with the
     effects' misfit in the records; the second is taken only when it also lowers the found
     model's gap² by :data:`RETIME_GAIN` against the first calibration's records.
     """
+    found = [v["candidate"] for v in decision["verdicts"]]
     names = [c["effect"] for c in found]
     setup = _ModelSearch(ctx, ex, effects).setup_of(found)
     retimed, report = ctx.retimed(setup, names)
@@ -254,7 +253,8 @@ def _second_timing_pass(ctx, ex, effects, found):
     if retimed is None:
         ctx.timing = {**ctx.timing, "second_pass": report}
         return None
-    retimed.timing = {**report, "first_pass_verdicts": names}
+    retimed.timing = {**report, "first_pass_verdicts": names,
+                      "first_pass_verdict": decision["verdict"]}
     return retimed
 
 

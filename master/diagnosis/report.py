@@ -121,7 +121,9 @@ def markdown(report: dict) -> str:
                          f"{_train_words(p['train'])} | "
                          f"{_fmt(p['temperature_c'], '.3g')} | {other or '–'} |")
     timing = r.get("model", {}).get("measurement_timing")
-    if isinstance(timing, dict) and timing:
+    if isinstance(timing, dict) and timing and "delays_s" not in timing:
+        lines += ["", "## Measurement timing", "", f"**{timing.get('reason', '')}**"]
+    elif isinstance(timing, dict) and timing:
         lines += ["", "## Measurement timing (calibrated before the gap)", "",
                   timing.get("method", ""), "", f"**{timing.get('reason', '')}**", "",
                   "| channel | delay [ms] |", "|---|---|"]

@@ -356,7 +356,8 @@ def base_setup(bridge, composition: str, model: str, sensor_x_m: float | None = 
     # the diagnosing model's damping law (models.band_damping): this field is our own model
     params = band_damping(params, preset.lowpass_hz)
     train = train_of(composition)
-    return ModelSetup(bridge=params, train=train, model="mf" if train.axles else model,
+    model = "mf" if train.axles is not None else model
+    return ModelSetup(bridge=params, train=train, model=model,
                       time_step_s=preset.time_step_s, lowpass_hz=preset.lowpass_hz)
 
 

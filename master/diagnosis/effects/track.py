@@ -199,11 +199,9 @@ class EntryStepEffect(RailProfileEffect):
         Xs = obj.cols(obj.columns(ctx.setup, lambda p: ProfileInputs(
             [EntryStep(UNIT_M, 0.0, ramp) for ramp in RAMP_LENGTHS_M])))
         spec = self.parameter("height_m")
-        nn = np.einsum("ij,ij->j", Xs, Xs)
-        heights = np.clip(UNIT_M * (Xs.T @ r) / nn, spec.low, spec.high)
-        misfit = r @ r - 2 * heights / UNIT_M * (Xs.T @ r) + (heights / UNIT_M) ** 2 * nn
+        scales, misfit = _scaled_columns(Xs, r, spec.low / UNIT_M, spec.high / UNIT_M)
         k = int(np.argmin(misfit))
-        X, height, ramp = Xs[:, k], float(heights[k]), RAMP_LENGTHS_M[k]
+        X, height, ramp = Xs[:, k], float(scales[k] * UNIT_M), RAMP_LENGTHS_M[k]
         e = r - X * height / UNIT_M
         cov = sandwich_covariance(obj, X[:, None] / UNIT_M, e)
         setup = self.apply(ctx.setup, {"height_m": height, "ramp_m": ramp})
@@ -212,6 +210,14 @@ class EntryStepEffect(RailProfileEffect):
                                 spec, height, math.sqrt(max(cov[0, 0], 0.0)))},
                             nuisance={"ramp_m": ramp},
                             notes=f"ramp {ramp:g} m of {list(RAMP_LENGTHS_M)}")
+
+
+def _scaled_columns(X: np.ndarray, r: np.ndarray, low: float, high: float) -> tuple:
+    """(a, J) per column of ``X`` (m, K): the least-squares scale a_k of column k on the
+    residual ``r`` (m,), clipped to [low, high], and the misfit J_k = |r − a_k·X_k|²."""
+    nn = np.einsum("ij,ij->j", X, X)
+    a = np.clip((X.T @ r) / nn, low, high)
+    return a, r @ r - 2 * a * (X.T @ r) + a ** 2 * nn
 
 
 def _lengths(nuisance, key) -> dict:
@@ -244,9 +250,6 @@ class RailJointEffect(RailProfileEffect):
     the position at that length, each position with a least-squares depth (≥ 0).
     """
 
-    def calibrated_setup(self, setup, parameters, nuisance):
-        return self.apply(setup, {**parameters, **_lengths(nuisance, "length_m")})
-
     id = "rail_joint"
     meaning = "a dipped rail joint on the span"
     parameters = (ParameterRange("x_m", "m", 0.0, math.inf, False, "joint position on the span"),
@@ -256,6 +259,9 @@ class RailJointEffect(RailProfileEffect):
 
     def default_parameters(self, span_m):
         return {"x_m": 0.4 * span_m, "depth_m": self.parameter("depth_m").from_unit(0.5)}
+
+    def calibrated_setup(self, setup, parameters, nuisance):
+        return self.apply(setup, {**parameters, **_lengths(nuisance, "length_m")})
 
     def profile_part(self, setup, params, check_range):
         span = setup.bridge.span_m
@@ -287,9 +293,7 @@ class RailJointEffect(RailProfileEffect):
             lengths = np.broadcast_to(np.asarray(lengths, dtype=float), positions.shape)
             X = obj.cols(obj.columns(ctx.setup, lambda p: ProfileInputs(
                 [RailJoint(x, UNIT_M, length) for x, length in zip(positions, lengths)])))
-            nn = np.einsum("ij,ij->j", X, X)
-            amp = np.clip((X.T @ r) / nn, spec.low / UNIT_M, spec.high / UNIT_M)
-            J = r @ r - 2 * amp * (X.T @ r) + amp ** 2 * nn
+            amp, J = _scaled_columns(X, r, spec.low / UNIT_M, spec.high / UNIT_M)
             return positions, J, amp
 
         wide = np.concatenate([s + np.linspace(-0.4, 0.4, 17) for s in starts])
