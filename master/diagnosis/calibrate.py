@@ -30,7 +30,12 @@ described there); this module holds what they share:
   B the variance of Jᵀ·e under a noise whose spectrum is the fitted
   residual's own (smoothed periodogram, never below the sensor noise): the
   misfit the model leaves — model error as well as noise — widens the
-  interval, in the frequency bands where the parameter acts.
+  interval, in the frequency bands where the parameter acts;
+  :func:`group_jackknife_covariance` — the delete-one-segment (passage ×
+  channel) jackknife of the linearised fit, which grows where passages or
+  sensors disagree about the parameter (model error that differs between
+  them); :func:`interval_covariance` takes, per parameter, the larger of
+  the two (the jackknife scaled by Student's t) and is what the fits use.
 """
 from __future__ import annotations
 
@@ -39,6 +44,7 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
+from scipy.stats import t as student_t
 
 from .gap import _filter_gain, channel_weights, split_bands
 from .model_setup import ModelSetup
@@ -49,6 +55,8 @@ log = logging.getLogger(__name__)
 UNIT_M = 1.0e-3                # columns are computed for 1 mm inputs
 INTERVAL_Z = 1.6449            # two-sided 90 % of a normal distribution
 SPECTRUM_SMOOTHING_HZ = 0.5    # half-width of the residual periodogram's moving average
+JACKKNIFE_MAX_LEVERAGE = 0.9   # a group holding more of a parameter's information is not checked
+JACKKNIFE_MIN_LEVERAGE = 0.01  # a group holding less of every parameter's is not a group
 
 
 class NotApplicable(Exception):
@@ -262,7 +270,7 @@ def fit_scalar(ctx, effect, model_value: float, max_iter: int = 8, probes=(0.2, 
     else:
         s_1, _ = ev(s_best + (0.01 if s_best <= 0.99 else -0.01))
     jac = -(cache[round(s_1, 6)][1] - e_best) / (s_1 - s_best)
-    cov = sandwich_covariance(obj, jac[:, None], e_best)
+    cov = interval_covariance(obj, jac[:, None], e_best)
     intervals = {name: unit_interval(spec, s_best, math.sqrt(max(cov[0, 0], 0.0)))}
     return CandidateFit(effect.id, params, effect.apply(ctx.setup, params),
                         math.sqrt(J_best), obj.simulations,
@@ -320,6 +328,74 @@ def sandwich_covariance(obj: Objective, jacobian: np.ndarray, residual: np.ndarr
         B += ((G.conj() * (mult * S_k)[:, None]).T @ G).real / nfft
     Ainv = np.linalg.pinv(A)
     return Ainv @ B @ Ainv
+
+
+def group_jackknife_covariance(obj: Objective, jacobian: np.ndarray, residual: np.ndarray,
+                               ridge: np.ndarray | None = None) -> tuple[np.ndarray, int]:
+    """(Cov (P, P), groups used) of the delete-one-group jackknife of the linearised fit.
+
+    Groups are ``obj``'s segments (one passage's channel each).  Without group g the
+    Gauss–Newton step from the optimum is Δ_g = (A − A_g)⁻¹·(b − b_g) − A⁻¹·b, A = JᵀJ
+    (+ ridge), b = Jᵀe; Cov = (G − 1)/G·Σ (Δ_g − Δ̄)(Δ_g − Δ̄)ᵀ.  Where the model is
+    right, the groups agree to within their noise and this is the noise covariance again;
+    where it is wrong in a way that differs between passages or sensors (a damping law
+    whose modes are not the field's, a dip whose shape is not the model's), the groups
+    disagree and this is larger than the sandwich.  A group that holds more than
+    :data:`JACKKNIFE_MAX_LEVERAGE` of a parameter's information cannot be checked against
+    the others and is left out, and so is one that holds less than
+    :data:`JACKKNIFE_MIN_LEVERAGE` of every parameter's (a displacement channel for a
+    joint's depth: it would count as a group that agrees); with fewer than three groups
+    left the result is (zeros, 0).
+    """
+    J = np.asarray(jacobian, dtype=float)
+    e = np.asarray(residual, dtype=float)
+    P = J.shape[1]
+    A = J.T @ J + (0.0 if ridge is None else ridge)
+    b = J.T @ e
+    diag = np.maximum(np.diag(A), 1e-300)
+    parts = []
+    for _, _, sl in obj.segments():
+        J_g, e_g = J[sl], e[sl]
+        A_g = J_g.T @ J_g
+        leverage = np.diag(A_g) / diag
+        if e_g.size == 0 or np.max(leverage) > JACKKNIFE_MAX_LEVERAGE \
+                or np.max(leverage) < JACKKNIFE_MIN_LEVERAGE:
+            continue
+        parts.append((A_g, J_g.T @ e_g))
+    G = len(parts)
+    if G < 3:
+        return np.zeros((P, P)), 0
+    step = np.linalg.pinv(A) @ b
+    deltas = np.array([np.linalg.pinv(A - A_g) @ (b - b_g) - step for A_g, b_g in parts])
+    dev = deltas - deltas.mean(axis=0)
+    return (G - 1) / G * dev.T @ dev, G
+
+
+def interval_covariance(obj: Objective, jacobian: np.ndarray, residual: np.ndarray,
+                        ridge: np.ndarray | None = None) -> np.ndarray:
+    """The covariance (P, P) the 90 % intervals are drawn from (± :data:`INTERVAL_Z`·σ).
+
+    Each parameter's variance is the larger of the sandwich's
+    (:func:`sandwich_covariance`: noise and the residual's own spectrum) and the
+    group jackknife's (:func:`group_jackknife_covariance`: disagreement between
+    passages and channels), the latter scaled by (t/z)² with t Student's 95 % quantile
+    at G − 1 degrees of freedom (G groups estimate it); the sandwich's correlations are
+    kept (its rows and columns are scaled).
+    """
+    cov = sandwich_covariance(obj, jacobian, residual, ridge)
+    jack, G = group_jackknife_covariance(obj, jacobian, residual, ridge)
+    if G == 0:
+        return cov
+    t = float(student_t.ppf(0.95, G - 1))
+    want = np.diag(jack) * (t / INTERVAL_Z) ** 2
+    have = np.diag(cov)
+    scale = np.ones_like(have)
+    pos = have > 0
+    scale[pos] = np.sqrt(np.maximum(1.0, want[pos] / have[pos]))
+    out = cov * scale[:, None] * scale[None, :]
+    idx = np.flatnonzero(~pos)
+    out[idx, idx] = want[idx]
+    return out
 
 
 def unit_interval(spec, s: float, sigma_s: float) -> tuple[float, float]:

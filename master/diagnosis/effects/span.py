@@ -14,7 +14,7 @@ from dataclasses import replace
 
 import numpy as np
 
-from ..calibrate import (CandidateFit, NotApplicable, Objective, fit_scalar, sandwich_covariance,
+from ..calibrate import (CandidateFit, NotApplicable, Objective, fit_scalar, interval_covariance,
                          value_interval)
 from .base import Effect, FactorEffect, ParameterRange
 
@@ -205,7 +205,7 @@ class TemperatureStiffnessEffect(Effect):
                 J = jacobian(theta, e)
                 if converged:
                     break
-        cov = sandwich_covariance(obj, -J, e)
+        cov = interval_covariance(obj, -J, e)
         params = {"factor_at_20c": float(theta[0]), "per_degree": float(theta[1])}
         intervals = {s.name: value_interval(s, v, math.sqrt(max(cov[k, k], 0.0)))
                      for k, (s, v) in enumerate(zip(specs, theta))}

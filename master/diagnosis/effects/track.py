@@ -16,7 +16,7 @@ import numpy as np
 from bridge_fmu.irregularities import BSplineProfile, EntryStep, RailJoint, RandomIrregularity
 
 from ..calibrate import (UNIT_M, CandidateFit, Objective, comb_peaks, impact_envelope,
-                         require_rail_contact, sandwich_covariance, value_interval)
+                         interval_covariance, require_rail_contact, value_interval)
 from ..model_setup import EffectError
 from ..sensitivity import BasisInputs, ProfileInputs
 from .base import ParameterRange, RailProfileEffect, no_bridge_parameters
@@ -128,7 +128,7 @@ class TrackIrregularityEffect(RailProfileEffect):
         # interval of rms_m: the coefficients' sandwich covariance (with the ridge), then the
         # gradient of the profile's standard deviation with respect to them (delta method)
         ridge = lam_best * np.trace(A) / A.shape[0] * np.eye(A.shape[0])
-        cov = sandwich_covariance(obj, X, e, ridge)
+        cov = interval_covariance(obj, X, e, ridge)
         phi = basis.basis(xs)[0]                                   # (n_x, n_coef)
         grad = phi.T @ (y - y.mean()) / (xs.size * max(rms, 1e-300))
         sigma = math.sqrt(max(float(grad @ cov @ grad), 0.0))
@@ -203,7 +203,7 @@ class EntryStepEffect(RailProfileEffect):
         k = int(np.argmin(misfit))
         X, height, ramp = Xs[:, k], float(scales[k] * UNIT_M), RAMP_LENGTHS_M[k]
         e = r - X * height / UNIT_M
-        cov = sandwich_covariance(obj, X[:, None] / UNIT_M, e)
+        cov = interval_covariance(obj, X[:, None] / UNIT_M, e)
         setup = self.apply(ctx.setup, {"height_m": height, "ramp_m": ramp})
         return CandidateFit(self.id, {"height_m": height}, setup, float(np.sqrt(e @ e)),
                             obj.simulations, intervals={"height_m": value_interval(
@@ -323,7 +323,7 @@ class RailJointEffect(RailProfileEffect):
         depth_units = best[2] / UNIT_M
         J = np.column_stack([(Xj[:, 2] - Xj[:, 0]) / (2 * dx) * depth_units, Xj[:, 1] / UNIT_M])
         e = r - Xj[:, 1] * depth_units
-        cov = sandwich_covariance(obj, J, e)
+        cov = interval_covariance(obj, J, e)
         sx, sd = (math.sqrt(max(cov[k, k], 0.0)) for k in range(2))
         x_spec = ParameterRange("x_m", "m", 0.0, span)
         intervals = {"x_m": value_interval(x_spec, best[1], sx),

@@ -18,7 +18,7 @@ from vehicle_fmu.wheels import FlatFlightPath
 from vehicle_fmu.contact import HERTZ_MODELS
 
 from ..calibrate import (INTERVAL_Z, CandidateFit, NotApplicable, Objective, fit_scalar,
-                         impact_envelope, require_rail_contact, sandwich_covariance)
+                         impact_envelope, interval_covariance, require_rail_contact)
 from ..gap import channel_weights
 from ..models import simulate
 from ..model_setup import EffectError, ModelSetup, free_fall_acceleration
@@ -320,7 +320,7 @@ class WheelFlatEffect(Effect):
         if path == "geometric":     # the residual of the flat model itself at those phases
             preds = run(depth, phases, obj.passages)
             e = obj.measured() - obj.vec([preds[q.index] for q in obj.passages])
-        cov = sandwich_covariance(obj, -jac[:, None], e)
+        cov = interval_covariance(obj, -jac[:, None], e)
         sigma_u = math.sqrt(max(cov[0, 0], 0.0))
         interval = (float(max(depth * math.exp(-INTERVAL_Z * sigma_u), spec.low)),
                     float(min(depth * math.exp(INTERVAL_Z * sigma_u), spec.high)))
