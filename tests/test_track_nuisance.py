@@ -61,3 +61,22 @@ def test_a_bad_length_nuisance_is_refused_by_name(bad):
                                                  {"length_m": bad})
     with pytest.raises(EffectError, match="nuisance ramp_m"):
         CATALOGUE["entry_step"].calibrated_setup(base, {"height_m": 0.002}, {"ramp_m": bad})
+
+
+def test_the_joint_scan_covers_the_centre_between_two_comb_starts():
+    """The independent field's asymmetric 1.69 m joint at 13.62 m gave comb starts at 12.88,
+    15.38, 14.20 and 19.74 m: a long dip is struck at both its ends, so the scan must cover the
+    midpoint of two starts that could be one dip's ends, and only of those."""
+    from master.diagnosis.effects.track import JOINT_SCAN_M, JOINT_SCAN_STEP_M, _scan_positions
+    starts = [12.88, 15.38, 14.20, 19.74]
+    x = _scan_positions(starts, 0.5, 29.5)
+    assert np.all(np.diff(x) > 0.5 * JOINT_SCAN_STEP_M)                  # a lattice, no repeats
+    assert np.allclose(np.diff(x)[np.diff(x) < 0.1], JOINT_SCAN_STEP_M)
+    assert np.min(np.abs(x - 13.62)) <= 0.5 * JOINT_SCAN_STEP_M          # the true centre
+    for s in starts:                                                      # every start's window
+        assert np.min(np.abs(x - (s - JOINT_SCAN_M))) <= JOINT_SCAN_STEP_M
+        assert np.min(np.abs(x - (s + JOINT_SCAN_M))) <= JOINT_SCAN_STEP_M
+    assert not np.any(np.abs(x - 17.56) < 0.5)       # 15.38 and 19.74 are too far to be one dip
+    # the span's ends bound it
+    y = _scan_positions([0.6, 29.3], 0.5, 29.5)
+    assert y.min() >= 0.5 and y.max() <= 29.5 and y.size < 40

@@ -29,6 +29,8 @@ JOINT_LENGTH_M = 1.0            # the dipped zone of a joint (default; fitted as
 RAMP_LENGTHS_M = (0.1, 0.2, 0.3, 0.6, 1.2, 2.4)
 JOINT_LENGTHS_M = (0.3, 0.5, 0.8, 1.2, 1.8, 2.7)
 JOINT_STARTS = 4
+JOINT_SCAN_M = 0.4             # half-width of the wide scan around a comb start [m]
+JOINT_SCAN_STEP_M = 0.05       # its position step [m]
 IRREGULARITY_X_START_M = -15.0
 PROFILE_SPACING_M = 0.5
 PROFILE_APPROACH_M = 20.0
@@ -242,8 +244,9 @@ class RailJointEffect(RailProfileEffect):
     within a few decimetres of the true position: the comb of axle crossing
     times (every axle strikes the dip) in the residual's impact envelope
     gives :data:`JOINT_STARTS` candidate positions (no simulation), a scan of
-    ±0.4 m at 5 cm around all of them (one multi-column run per calibration
-    passage) picks one at 1 m length; then every length of
+    ±0.4 m at 5 cm around all of them and around the midpoints of those that
+    could be the two ends of one dip (:func:`_scan_positions`; one multi-column
+    run per calibration passage) picks one at 1 m length; then every length of
     :data:`JOINT_LENGTHS_M` at ±0.2 m around it (one run) picks the dipped
     zone's length (reported as the nuisance ``length_m``: a real joint's is
     not the model's 1 m), and a scan of ±5 cm at 1 cm and a parabola refine
@@ -296,8 +299,7 @@ class RailJointEffect(RailProfileEffect):
             amp, J = _scaled_columns(X, r, spec.low / UNIT_M, spec.high / UNIT_M)
             return positions, J, amp
 
-        wide = np.concatenate([s + np.linspace(-0.4, 0.4, 17) for s in starts])
-        pos, J, amp = scan(wide, JOINT_LENGTH_M)
+        pos, J, amp = scan(_scan_positions(starts, lo, hi), JOINT_LENGTH_M)
         k = int(np.argmin(J))
         # the dipped zone's length (a nuisance): every length of the grid around the best
         # position (one run), then the position again at that length
@@ -333,6 +335,25 @@ class RailJointEffect(RailProfileEffect):
                             obj.simulations, intervals=intervals, nuisance={"length_m": length},
                             notes=f"comb starts {[round(x, 2) for x in starts]} m; dipped "
                                   f"length {length:g} m of {list(JOINT_LENGTHS_M)}")
+
+
+def _scan_positions(starts, lo: float, hi: float) -> np.ndarray:
+    """Positions [m] of the joint's wide scan: a 5 cm lattice over ±:data:`JOINT_SCAN_M`
+    around every comb start and around the midpoint of every two starts closer than the
+    longest dipped length of :data:`JOINT_LENGTHS_M`, within [``lo``, ``hi``].
+
+    A dip longer than the model's 1 m is struck at both its ends, so the comb's peaks
+    can bracket its centre (independent field: an asymmetric 1.69 m joint at 13.62 m gave
+    starts at 12.88 and 14.20 m; their windows alone left 13.28–13.80 m unscanned).
+    """
+    s = [float(x) for x in starts]
+    centres = s + [0.5 * (a + b) for i, a in enumerate(s) for b in s[i + 1:]
+                   if abs(a - b) <= max(JOINT_LENGTHS_M)]
+    lattice = np.arange(math.floor(lo / JOINT_SCAN_STEP_M),
+                        math.ceil(hi / JOINT_SCAN_STEP_M) + 1) * JOINT_SCAN_STEP_M
+    near = np.min(np.abs(lattice[:, None] - np.asarray(centres)[None, :]), axis=1)
+    keep = (near <= JOINT_SCAN_M + 1e-9) & (lattice >= lo) & (lattice <= hi)
+    return lattice[keep]
 
 
 def _joint_comb(ctx, passages, positions_m: np.ndarray) -> np.ndarray:
