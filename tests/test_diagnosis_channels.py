@@ -16,7 +16,8 @@ from master.diagnosis.context import build_context, converge_step
 from master.diagnosis.effects import CATALOGUE, apply_effect
 from master.diagnosis.gap import (MODEL_ERROR_REL, breakdown, channel_weights, gap_of,
                                   improvement_z, noise_energy, signal_energy)
-from master.diagnosis.model_setup import ModelSetup, contact_law_of, passage_scenario
+from master.diagnosis.model_setup import (EffectError, ModelSetup, contact_law_of,
+                                          passage_scenario)
 from master.diagnosis.models import simulate, simulate_columns
 from master.diagnosis.noise import ChannelNoise, NoiseEstimate
 from master.diagnosis.sensitivity import ProfileInputs
@@ -253,6 +254,24 @@ def test_per_passage_trains_run_their_own_composition():
     assert [t.cars[0].passenger_mass_kg for t in heavier.passage_trains] == \
         [t.cars[0].passenger_mass_kg + 1000.0 for t in trains]
 
+
+
+def test_a_flat_is_sought_only_on_wheelsets_every_passage_train_has():
+    """Calibration passages with a two-car train, a held-out one with a single car: a
+    flat found on the second car's wheelsets could not be applied to the held-out
+    passage, so the fit keeps to the four wheelsets both trains have."""
+    base, sensors = _setup("KO30", "RS")
+    truth = apply_effect(base, "wheel_flat", {"depth_m": 1.5e-3, "wheelset": 6,
+                                              "phase_m": [0.4, 2.2], "path": "flight"})
+    records = _records(truth, sensors, V1, (45.0, 60.0), seed=8, lead_s=1.0, tail_s=1.0)
+    model = replace(base, passage_trains=(Train.from_composition("RS"),
+                                          Train.from_composition("R")))
+    with pytest.raises(EffectError, match=r"wheelset = 6 must lie in \[0, 3\]"):
+        apply_effect(model, "wheel_flat", {"depth_m": 1e-3, "wheelset": 6})
+    ctx = _context(model, sensors, records)
+    fit = CATALOGUE["wheel_flat"].fit(ctx)
+    assert 0 <= fit.nuisance["wheelset"] < 4
+    assert fit.setup.wheel_flat["wheelset"] == fit.nuisance["wheelset"]
 
 # -- intervals and forward selection ---------------------------------------------------------
 def test_entry_step_intervals_contain_the_true_height_on_seeded_cases():

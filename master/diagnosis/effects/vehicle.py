@@ -204,7 +204,7 @@ class WheelFlatEffect(Effect):
 
     def _flat(self, setup, params, check_range=True) -> dict:
         depth = self.number(params, "depth_m", check_range)
-        n_ws = WHEELSETS_PER_CAR * min(len(t.cars) for t in setup.trains())
+        n_ws = flat_wheelsets(setup)
         wheelset = int(params.get("wheelset", 0))
         if not 0 <= wheelset < n_ws:
             raise EffectError(f"effect wheel_flat wheelset = {wheelset} must lie in [0, {n_ws - 1}]")
@@ -251,7 +251,8 @@ class WheelFlatEffect(Effect):
         require_rail_contact(ctx)
         obj = Objective(ctx, ctx.calibration)
         trains = [ctx.setup.train_for(p.index) for p in obj.passages]
-        n_ws = WHEELSETS_PER_CAR * min(len(t.cars) for t in trains)
+        # every passage's train (held-out ones too) must carry the flat's wheelset
+        n_ws = flat_wheelsets(ctx.setup)
         d0 = FLAT_NOMINAL_DEPTH_M
         circ = 2 * math.pi * trains[0].cars[0].wheel_radius_m
         # phase per passage from the impact comb, then one run per calibration passage
@@ -472,6 +473,12 @@ def car_fmu_parameters(wheel_flat: dict, passage_index: int) -> dict:
                   "wheel_flat_wheelset": wheelset % WHEELSETS_PER_CAR + 1,
                   "wheel_flat_phase_m": float(phase),
                   "wheel_flat_flight_path": wheel_flat.get("path", "geometric") == "flight"}}
+
+
+def flat_wheelsets(setup) -> int:
+    """How many wheelsets a flat can sit on in ``setup``: those of its shortest train (a
+    flat on the 17th wheelset of a five-car unit has no wheelset in a four-car one)."""
+    return WHEELSETS_PER_CAR * min(len(t.cars) for t in setup.trains())
 
 
 def _flight_path(ctx, depth, wheelset, phase, passage):
