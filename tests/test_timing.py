@@ -3,6 +3,7 @@ speed scatter, on signals whose delays and speeds are known exactly."""
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -130,3 +131,32 @@ def test_a_delay_beyond_the_chain_bound_is_reported_not_absorbed():
     assert cal.gap_after > 0.3 * cal.gap_before      # the lag is left for the diagnosis
     assert not cal.applied          # bound hit or too little of the misfit removed
     assert all(np.array_equal(q.measured, p.measured) for p, q in zip(passages, refined))
+
+
+@pytest.mark.parametrize("seed", [3, 4])
+def test_delays_answer_to_the_model_at_the_recorded_mean_speed(seed, monkeypatch):
+    """A common speed factor of 0.8 % (within the refit bound: as likely model error as a
+    detector's) is removed from the model applied, so the delays are fitted with the
+    speeds' mean held: against that model, at the refined speeds, the advanced records
+    have no delay left.  Fitted beside the free common factor (the refit switched off),
+    they would have several milliseconds left."""
+    from master.diagnosis import timing
+    rng = np.random.default_rng(seed)
+    delays = rng.uniform(-5e-3, 5e-3, 4)
+    scatter = rng.uniform(-0.002, 0.002, 5)
+    factors = 0.992 * np.exp(scatter - scatter.mean())
+    passages = _campaign(rng, delays, factors, [22.0, 31.0, 40.0, 49.0, 58.0])
+
+    def left_over(cal):
+        at = [replace(p, measured=timing._advance(p, np.array(cal.delays_s)),
+                      speed_kmh=p.speed_kmh * f) for p, f in zip(passages, cal.speed_factors)]
+        return fit_delays(at, [_simulate(None, q) for q in at])
+
+    _, cal = calibrate_timing(passages, None, _simulate, 4.0)
+    assert cal.mean_speed_held and cal.as_dict()["mean_speed_held"] is True
+    assert cal.common_speed_factor == pytest.approx(0.992, rel=2e-3)    # still reported
+    assert np.max(np.abs(left_over(cal))) < 3e-4
+    monkeypatch.setattr(timing, "COMMON_REFIT_BOUND", 0.0)
+    _, free = calibrate_timing(passages, None, _simulate, 4.0)
+    assert not free.mean_speed_held
+    assert np.max(np.abs(left_over(free))) > 2e-3

@@ -150,10 +150,34 @@ def test_an_applied_first_pass_that_a_second_does_not_beat_stands():
     assert second["gap_with_first_pass_timing"] > 0
 
 
-def test_an_applied_first_pass_biased_by_an_effect_is_retimed():
-    """A span 1 % stiffer: the first pass is still applied, but its delays absorb part of the
-    stiffness (the mid-span displacement's 6.2 ms read as ~9.6 ms); against the stiffer model
-    the second pass finds the chain's delays and is taken."""
+def _without_nuisances(monkeypatch):
+    """Timing fitted against the model alone, with no effect beside it (as for an effect
+    outside master.diagnosis.timing_nuisances: a joint, a flexible support)."""
+    from master.diagnosis import context
+    monkeypatch.setattr(context.EffectNuisances, "for_setup",
+                        classmethod(lambda cls, setup: cls(setup, ())))
+
+
+def test_fitted_beside_the_effect_the_first_pass_is_less_biased():
+    """A span 1 % less stiff: the first pass fits the stiffness beside the timing (as a
+    nuisance, dropped afterwards), so its delays absorb much less of it than against the
+    baseline alone (below)."""
+    ctx = _applied_first(0.99, seed=23)
+    first = np.array([ctx.timing["delays_s"][f"{s}.{q}"] for s, q in CHANNELS])
+    assert np.max(np.abs(first - DELAYS_S)) < 1.5e-3, first
+    nuisance = ctx.timing["nuisance_effects"]
+    assert set(nuisance) == {"payload", "bridge_stiffness", "damping"}   # moving forces: no rail
+    assert nuisance["bridge_stiffness"] == pytest.approx(-0.01, abs=0.004)
+    assert "fitted beside it" in ctx.timing["reason"]
+    assert ctx.timing["gap_reference"] < ctx.timing["baseline_gap_before"]
+
+
+def test_an_applied_first_pass_biased_by_an_effect_is_retimed(monkeypatch):
+    """A span 1 % less stiff and the timing fitted against the baseline alone: the first pass
+    is still applied, but its delays absorb part of the stiffness (the mid-span
+    displacement's 6.2 ms read as ~9.6 ms); against the stiffer model the second pass finds
+    the chain's delays and is taken."""
+    _without_nuisances(monkeypatch)
     ctx = _applied_first(0.99, seed=23)
     first = np.array([ctx.timing["delays_s"][f"{s}.{q}"] for s, q in CHANNELS])
     assert np.max(np.abs(first - DELAYS_S)) > 2e-3

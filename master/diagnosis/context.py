@@ -50,6 +50,7 @@ from .gap import (analysis_bands, channel_weights, noise_energy, window_edges,
 from .model_setup import ModelSetup
 from .signals import PreparedPassage, prepare_measured
 from .timing import calibrate_timing
+from .timing_nuisances import EffectNuisances
 
 log = logging.getLogger(__name__)
 
@@ -146,7 +147,8 @@ class DiagnosisContext:
         if not self.untimed:
             raise ValueError("retimed: the context has no passages as measured (built with "
                              "timing=False)")
-        passages, cal = calibrate_timing(self.untimed, setup, simulate, self.f1_hz)
+        passages, cal = calibrate_timing(self.untimed, setup, simulate, self.f1_hz,
+                                         EffectNuisances.for_setup(setup))
         report = {**cal.as_dict(), "pass": 2, "fitted_on_top_of": list(on_top_of),
                   "first_pass": self.timing}
         log.info("campaign %s: timing calibration on top of %s %s", self.campaign,
@@ -291,7 +293,8 @@ def build_context(campaign: str, setup: ModelSetup, sensors, records, converge: 
     if timing:
         from .models import simulate
         ctx.untimed = list(ctx.passages)
-        ctx.passages, calibration = calibrate_timing(ctx.passages, ctx.setup, simulate, f1)
+        ctx.passages, calibration = calibrate_timing(ctx.passages, ctx.setup, simulate, f1,
+                                                     EffectNuisances.for_setup(ctx.setup))
         ctx.timing = {**calibration.as_dict(), "pass": 1}
         log.info("campaign %s: timing calibration %s; delays %s ms, speed factors %s "
                  "(baseline gap %.4g -> %.4g)", name,

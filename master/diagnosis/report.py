@@ -136,7 +136,15 @@ def markdown(report: dict) -> str:
                       f"{timing.get('baseline_gap_before', float('nan')):.4f} → "
                       f"{timing.get('baseline_gap_after', float('nan')):.4f}"
                       + (f"; at the bounds: {', '.join(timing['at_bound'])}"
-                         if timing.get("at_bound") else "")]
+                         if timing.get("at_bound") else "")
+                      + ("; delays fitted with the mean speed held at the recorded one"
+                         if timing.get("mean_speed_held") else "")]
+        if timing.get("nuisance_effects"):
+            lines += ["", "Fitted beside the timing and dropped (linearised, relative to the "
+                          "model; the search decides on effects): "
+                      + ", ".join(f"`{e}` {v:.4g}" for e, v in timing["nuisance_effects"].items())
+                      + f"; gap of the model with them {timing.get('gap_reference', float('nan')):.4f}"
+                        f" → {timing.get('gap_judged', float('nan')):.4f} (the acceptance rule's)"]
         if timing.get("pass") == 2:
             lines += ["", "Second pass: calibrated against the model with "
                           f"{' + '.join(f'`{e}`' for e in timing.get('fitted_on_top_of', []))} "

@@ -25,6 +25,10 @@ baseline model (:func:`calibrate_timing`):
   corrected (each deviation clipped to ±:data:`MAX_SPEED_DEVIATION`).  A common
   speed bias stays in the data for the catalogue's ``speed_error``; a delay
   of 20 ms at most cannot absorb a wheel detector late by 50 ms or more.
+  The delays, though, must answer to the model applied, at the recorded mean
+  speed: where the common factor is small (within ±:data:`COMMON_REFIT_BOUND`,
+  as likely model error as a detector's), delays and speeds are fitted again
+  with the geometric mean held at 1.
 
 The calibration is *applied* only where timing is what the baseline's
 misfit is made of: when it lowers the baseline's gap² by at least
@@ -41,7 +45,7 @@ from __future__ import annotations
 
 import logging
 import math
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -60,6 +64,7 @@ LOCAL_PROBE = 0.0005           # log speed step of the joint refinement's deriva
 SPEED_ITERATIONS = 3
 TIMING_ROUNDS = 4             # joint Gauss–Newton steps per linearisation
 OUTER_ROUNDS = 2              # linearisations (runs at the current speeds)
+COMMON_REFIT_BOUND = 0.02     # |log common speed factor| below which the delays are refitted with it at 1
 ACCEPT_GAP2_DROP = 0.5        # applied only where timing is most of the baseline's misfit
 SPEED_BAND_F1 = 1.5            # the speed fit uses content below this × f1
 
@@ -84,6 +89,10 @@ class TimingCalibration:
     gap_before: float
     gap_after: float
     at_bound: tuple = ()
+    gap_reference: float = math.nan      # the gap the drop is measured against
+    gap_judged: float = math.nan         # ... and the gap after it (with the nuisance effects)
+    nuisance_effects: dict = field(default_factory=dict)
+    mean_speed_held: bool = False        # delays refitted with the common speed factor at 1
 
     def as_dict(self) -> dict:
         return {
@@ -100,6 +109,12 @@ class TimingCalibration:
             "baseline_gap_before": float(self.gap_before),
             "baseline_gap_after": float(self.gap_after),
             "at_bound": list(self.at_bound),
+            "gap_reference": float(self.gap_before if math.isnan(self.gap_reference)
+                                   else self.gap_reference),
+            "gap_judged": float(self.gap_after if math.isnan(self.gap_judged)
+                                else self.gap_judged),
+            "nuisance_effects": dict(self.nuisance_effects),
+            "mean_speed_held": bool(self.mean_speed_held),
         }
 
 
@@ -185,7 +200,7 @@ def fit_speed_factor(passage, measured, predict, y0, weights, rows, edge_hz) -> 
     return s, y
 
 
-def calibrate_timing(passages, setup, simulate, f1_hz: float) -> tuple:
+def calibrate_timing(passages, setup, simulate, f1_hz: float, nuisances=None) -> tuple:
     """(passages with refined timing, :class:`TimingCalibration`) of ``passages`` under the
     baseline ``setup``; ``simulate(setup, passage)`` → (C, n) prediction.
 
@@ -193,6 +208,20 @@ def calibrate_timing(passages, setup, simulate, f1_hz: float) -> tuple:
     any — the quasi-static deflection is smooth in the speed —, else every channel below
     1.5·f1); the channel delays against the predictions at those speeds (so a common speed
     bias does not leak into the delays); then the common factor is removed from the speeds.
+    Where that common factor is within ±:data:`COMMON_REFIT_BOUND` (in log) — as likely a
+    model error as a wheel detector's —, delays and speeds are fitted again with the
+    speeds' geometric mean held at the recorded one, so the delays answer to the model
+    that is applied (``mean_speed_held``); a larger one is a speed error the catalogue must
+    see and the first fit stands.
+
+    ``nuisances`` (optional, :class:`master.diagnosis.timing_nuisances.EffectNuisances`):
+    effects linearised about ``setup`` — ``names`` and ``columns(passage, prediction)`` →
+    (C, n, E),
+    the prediction's change per unit of each — fitted beside the timing with
+    coefficients common to every passage and then dropped: the delays are those of a
+    model that could also have these effects, so an effect in the records is not
+    absorbed by them.  The acceptance rule then measures the timing's drop of gap²
+    against the baseline plus those effects fitted without timing.
     """
     if not passages:
         raise TimingError("timing calibration needs at least one passage")
@@ -203,32 +232,71 @@ def calibrate_timing(passages, setup, simulate, f1_hz: float) -> tuple:
     rows = rows or list(range(len(kinds)))
     y0 = [np.asarray(simulate(setup, p)) for p in passages]
     gap_before = float(gap_of(passages, y0))
+    cols = ([np.asarray(nuisances.columns(p, y), dtype=float) for p, y in zip(passages, y0)]
+            if nuisances is not None and nuisances.names else None)
+    coef = np.zeros(0 if cols is None else cols[0].shape[2])
+    gap_reference = gap_before
+    if cols is not None:       # the effects alone, at the records' own timing
+        coef = _effect_coefficients(passages, [p.measured - y for p, y in zip(passages, y0)],
+                                    cols, weights)
+        gap_reference = float(gap_of(passages, [y + c @ coef for y, c in zip(y0, cols)]))
+    effect_part = (lambda k: 0.0) if cols is None else (lambda k: cols[k] @ coef)
     logs, predictors, fitted = [], [], []
-    for p, y in zip(passages, y0):
+    for k, (p, y) in enumerate(zip(passages, y0)):
         def predict(s, p=p):
             return simulate(setup, replace(p, speed_kmh=p.speed_kmh * math.exp(s)))
-        s, ys = fit_speed_factor(p, p.measured, predict, y, weights, rows, edge)
+        s, ys = fit_speed_factor(p, p.measured - effect_part(k), predict, y, weights, rows,
+                                 edge)
         logs.append(s)
         predictors.append(predict)
-        fitted.append(np.asarray(ys))
+        fitted.append(np.asarray(ys) + effect_part(k))
     logs = np.asarray(logs, dtype=float)
-    delays = None
-    # a channel delay looks like a speed change to the speed fit (and the reverse): refine
-    # both together, Gauss–Newton on every channel, linear in the speed about runs at the
-    # current speeds (re-run after each round: the acceleration's phase turns fast with the
-    # speed), the delays through the aligned signals' time derivative
-    for outer in range(OUTER_ROUNDS):
-        if outer:       # the first round starts from the speed fit's own runs
-            fitted = [np.asarray(predict(s)) for predict, s in zip(predictors, logs)]
-        derivatives = [(np.asarray(predict(s + LOCAL_PROBE)) - y) / LOCAL_PROBE
-                       for predict, s, y in zip(predictors, logs, fitted)]
-        if delays is None:
-            delays = fit_delays(passages, fitted)
-        for _ in range(TIMING_ROUNDS):
-            d_logs, d_delays = _joint_step(passages, delays, fitted, derivatives, weights)
-            logs = np.clip(logs + d_logs, -0.15, 0.15)
-            delays = np.clip(delays + d_delays, -MAX_DELAY_S, MAX_DELAY_S)
-            fitted = [y + d * dy for y, d, dy in zip(fitted, d_logs, derivatives)]
+
+    def refine(logs, zero_mean: bool):
+        """The joint Gauss–Newton refinement from ``logs`` (delays from the grid first):
+        (logs, delays, predictions at them, their speed derivatives)."""
+        nonlocal coef
+        delays = None
+        # a channel delay looks like a speed change to the speed fit (and the reverse):
+        # refine both together, Gauss–Newton on every channel, linear in the speed about
+        # runs at the current speeds (re-run after each round: the acceleration's phase
+        # turns fast with the speed), the delays through the aligned signals' time
+        # derivative
+        fitted = first_fitted if not zero_mean else None
+        for outer in range(OUTER_ROUNDS):
+            if outer or fitted is None:     # else: the speed fit's own runs
+                base = [np.asarray(predict(s)) for predict, s in zip(predictors, logs)]
+            else:
+                base = [y - effect_part(k) for k, y in enumerate(fitted)]
+            derivatives = [(np.asarray(predict(s + LOCAL_PROBE)) - y) / LOCAL_PROBE
+                           for predict, s, y in zip(predictors, logs, base)]
+            fitted = [y + effect_part(k) for k, y in enumerate(base)]
+            if delays is None:
+                delays = fit_delays(passages, fitted)
+            for _ in range(TIMING_ROUNDS):
+                d_logs, d_delays, d_coef = _joint_step(passages, delays, fitted, derivatives,
+                                                       weights, cols, zero_mean)
+                logs = np.clip(logs + d_logs, -0.15, 0.15)
+                delays = np.clip(delays + d_delays, -MAX_DELAY_S, MAX_DELAY_S)
+                coef = coef + d_coef
+                fitted = [y + d * dy + (0.0 if cols is None else cols[k] @ d_coef)
+                          for k, (y, d, dy) in enumerate(zip(fitted, d_logs, derivatives))]
+        return logs, delays, fitted, derivatives
+
+    first_fitted = fitted
+    coef_start = coef.copy()
+    logs, delays, fitted, derivatives = refine(logs, False)
+    common = float(np.mean(logs))
+    refitted = abs(common) <= COMMON_REFIT_BOUND
+    if refitted:
+        # the common factor is removed from the model applied, and one this small is as
+        # likely model error as a speed error: the delays fitted beside it would answer
+        # to a model that is not used (independent field, an entry step and a payload:
+        # a common −0.8 % pushed three delays to −20 ms), so they are fitted again with
+        # the speeds' geometric mean held at the recorded one
+        coef = coef_start.copy()
+        logs, delays, fitted, derivatives = refine(logs - common, True)
+    left_in_data = common
     common = float(np.mean(logs))
     deviation = np.clip(logs - common, -MAX_SPEED_DEVIATION, MAX_SPEED_DEVIATION)
     at_bound = [f"speed of {p.id}" for p, d in zip(passages, logs - common)
@@ -238,17 +306,23 @@ def calibrate_timing(passages, setup, simulate, f1_hz: float) -> tuple:
     refined = [replace(p, measured=_advance(p, delays), speed_kmh=p.speed_kmh * math.exp(d))
                for p, d in zip(passages, deviation)]
     # the baseline at the refined speeds, linear in the small deviation (report only)
-    gap_after = float(gap_of(refined, [y + (d - s) * dy for y, d, s, dy in
-                                       zip(fitted, deviation, logs, derivatives)]))
-    applied = not at_bound and gap_after ** 2 <= (1.0 - ACCEPT_GAP2_DROP) * gap_before ** 2
+    # (with the effects fitted beside the timing: the acceptance rule's; without: the
+    # baseline's, what the search starts from)
+    at_refined = [y + (d - s) * dy for y, d, s, dy in zip(fitted, deviation, logs, derivatives)]
+    gap_judged = float(gap_of(refined, at_refined))
+    gap_after = gap_judged if cols is None else \
+        float(gap_of(refined, [y - c @ coef for y, c in zip(at_refined, cols)]))
+    applied = not at_bound and gap_judged ** 2 <= (1.0 - ACCEPT_GAP2_DROP) * gap_reference ** 2
+    model = "the baseline's" if cols is None else \
+        f"the baseline's (with {', '.join(nuisances.names)} fitted beside it)"
+    drop = 1 - (gap_judged / gap_reference) ** 2 if gap_reference > 0 else 0.0
     if applied:
-        reason = (f"applied: the baseline's gap² falls by {1 - (gap_after / gap_before) ** 2:.0%} "
+        reason = (f"applied: {model} gap² falls by {drop:.0%} "
                   f"(≥ {ACCEPT_GAP2_DROP:.0%}), no value at its bound")
     else:
         reason = ("not applied: " + (f"values at their bounds ({', '.join(at_bound)})"
                                      if at_bound else
-                                     f"the baseline's gap² falls by only "
-                                     f"{1 - (gap_after / gap_before) ** 2:.0%} (< "
+                                     f"{model} gap² falls by only {drop:.0%} (< "
                                      f"{ACCEPT_GAP2_DROP:.0%})")
                   + ": the misfit is not mostly timing, the records are used as measured")
         refined = list(passages)
@@ -258,16 +332,37 @@ def calibrate_timing(passages, setup, simulate, f1_hz: float) -> tuple:
         passages=tuple(p.id for p in passages),
         recorded_speeds_kmh=tuple(float(p.speed_kmh) for p in passages),
         speed_factors=tuple(float(math.exp(d)) for d in deviation),
-        common_speed_factor=float(math.exp(common)), gap_before=gap_before,
-        gap_after=gap_after, at_bound=tuple(at_bound))
+        common_speed_factor=float(math.exp(left_in_data)), gap_before=gap_before,
+        gap_after=gap_after, at_bound=tuple(at_bound),
+        gap_reference=gap_reference, gap_judged=gap_judged,
+        nuisance_effects=({} if cols is None else
+                          {n: float(c) for n, c in zip(nuisances.names, coef)}),
+        mean_speed_held=refitted)
     log.info("timing calibration %s", reason)
     return refined, calibration
 
 
-def _joint_step(passages, delays, fitted, derivatives, weights) -> tuple:
-    """One Gauss–Newton step (Δ log speed factor per passage, Δ delay per channel [s]) of
-    Σ_k Σ_c w_c Σ_{t≥0} (y_kc(t + τ_c) − ŷ_kc(t))², ŷ_k linear in its log speed factor."""
+def _effect_coefficients(passages, residuals, cols, weights) -> np.ndarray:
+    """Least-squares coefficients (E,) of the effect columns ``cols`` ((C, n, E) per
+    passage) on ``residuals`` ((C, n) per passage), gap-weighted, samples t ≥ 0."""
+    w = np.sqrt(np.asarray(weights, dtype=float))[:, None, None]
+    X = np.concatenate([(w * c)[:, p.time_s >= 0.0].reshape(-1, c.shape[2])
+                        for p, c in zip(passages, cols)])
+    r = np.concatenate([(w[:, :, 0] * e)[:, p.time_s >= 0.0].ravel()
+                        for p, e in zip(passages, residuals)])
+    coef, *_ = np.linalg.lstsq(X, r, rcond=None)
+    return coef
+
+
+def _joint_step(passages, delays, fitted, derivatives, weights, cols=None,
+                zero_mean: bool = False) -> tuple:
+    """One Gauss–Newton step (Δ log speed factor per passage, Δ delay per channel [s],
+    Δ effect coefficients) of Σ_k Σ_c w_c Σ_{t≥0} (y_kc(t + τ_c) − ŷ_kc(t))², ŷ_k linear in
+    its log speed factor and in the effect coefficients (columns ``cols``, (C, n, E) per
+    passage, common to every passage; None: no effects); ``zero_mean``: the step of the
+    log speed factors sums to zero (their mean is held)."""
     n_k, n_c = len(passages), passages[0].n_channels
+    n_e = 0 if cols is None else cols[0].shape[2]
     w = np.sqrt(np.asarray(weights, dtype=float))[:, None]
     blocks_j, blocks_r = [], []
     for k, p in enumerate(passages):
@@ -276,16 +371,27 @@ def _joint_step(passages, delays, fitted, derivatives, weights) -> tuple:
         rate = _time_derivative(aligned, p.time_step_s)
         r = (w * (aligned - fitted[k]))[:, late]              # (C, m)
         m = r.shape[1]
-        j = np.zeros((n_c, m, n_k + n_c))
+        j = np.zeros((n_c, m, n_k + n_c + n_e))
         j[:, :, k] = (w * derivatives[k])[:, late]             # ∂ŷ/∂s_k (enters with −)
         for c in range(n_c):
             j[c, :, n_k + c] = -(w[c] * rate[c])[late]          # ∂(−y(t+τ))/∂τ_c
+        if n_e:
+            j[:, :, n_k + n_c:] = (w[:, :, None] * cols[k])[:, late]
         blocks_j.append(j.reshape(n_c * m, -1))
         blocks_r.append(r.ravel())
     jac = np.vstack(blocks_j)
     res = np.concatenate(blocks_r)
-    step, *_ = np.linalg.lstsq(jac, res, rcond=None)
-    return step[:n_k], step[n_k:]
+    if zero_mean and n_k > 1:
+        # Δs = P·u with P an orthonormal basis of the zero-sum vectors
+        P = np.linalg.svd(np.eye(n_k) - 1.0 / n_k)[0][:, :n_k - 1]
+        u, *_ = np.linalg.lstsq(np.hstack([jac[:, :n_k] @ P, jac[:, n_k:]]), res, rcond=None)
+        step = np.concatenate([P @ u[:n_k - 1], u[n_k - 1:]])
+    elif zero_mean:
+        u, *_ = np.linalg.lstsq(jac[:, 1:], res, rcond=None)
+        step = np.concatenate([[0.0], u])
+    else:
+        step, *_ = np.linalg.lstsq(jac, res, rcond=None)
+    return step[:n_k], step[n_k:n_k + n_c], step[n_k + n_c:]
 
 
 def _time_derivative(x: np.ndarray, time_step_s: float) -> np.ndarray:
