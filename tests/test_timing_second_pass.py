@@ -189,3 +189,55 @@ def test_an_applied_first_pass_biased_by_an_effect_is_retimed(monkeypatch):
     assert np.ptp((second - DELAYS_S)) < 0.1e-3, second
     assert retimed.timing["baseline_gap_after"] ** 2 < \
         0.8 * retimed.timing["gap_with_first_pass_timing"] ** 2
+
+
+# -- re-timing on the best candidate of a search that found nothing -------------------------
+def _scored(effect, z, shrink=0.1, params=None, failed=False):
+    return {"effect": effect, "z": z, "shrink": shrink, "explained": 0.2,
+            "holdout_after": None if failed else 0.5, "parameters": params or {}}
+
+
+@pytest.mark.parametrize("applied, verdict, want", [
+    (False, "unexplained", ["rail_joint"]),     # the best significant candidate
+    (True, "unexplained", []),                  # the records were re-timed already
+    (False, "none", []),                        # nothing to explain
+])
+def test_the_second_pass_of_a_search_that_found_nothing_uses_its_best_candidate(
+        applied, verdict, want):
+    from types import SimpleNamespace
+    from master.diagnosis.decide import Thresholds
+    from master.diagnosis.diagnose import retiming_basis
+    t = Thresholds()
+    scored = [_scored("wheel_flat", 0.0, failed=True), _scored("payload", t.z_min - 1),
+              _scored("track_irregularity", 50.0, shrink=-0.01),
+              _scored("rail_joint", t.z_min + 1), _scored("damping", 100.0)]
+    ctx = SimpleNamespace(timing={"applied": applied})
+    found, first = retiming_basis(ctx, {"verdict": verdict, "verdicts": []}, scored, t)
+    assert [c["effect"] for c in found] == want
+    assert first == (f"unexplained (best candidate: {want[0]})" if want else "")
+    # a search with verdicts re-times on them, whatever the scores
+    decision = {"verdict": "damping", "verdicts": [{"effect": "damping",
+                                                    "candidate": scored[-1]}]}
+    assert retiming_basis(ctx, decision, scored, t) == ([scored[-1]], "damping")
+
+
+def test_the_best_candidate_of_an_unexplained_search_re_times_the_records(case):
+    """The first pass refused (a 15 % stiffer span), a first search that named nothing but
+    whose best candidate is the stiffness: the second pass on top of it is taken, and the
+    report says it came from an unexplained search."""
+    from master.diagnosis.diagnose import _second_timing_pass
+    base, truth, ctx = case
+    best = {"effect": "bridge_stiffness", "parameters": {"factor": FACTOR}}
+    ex = _serial()
+    try:
+        retimed = _second_timing_pass(ctx, ex, ["bridge_stiffness"],
+                                      {"verdict": "unexplained", "verdicts": []}, [best],
+                                      "unexplained (best candidate: bridge_stiffness)")
+    finally:
+        ex.close()
+    assert retimed is not None and retimed.timing["pass"] == 2
+    assert retimed.timing["fitted_on_top_of"] == ["bridge_stiffness"]
+    assert retimed.timing["first_pass_verdicts"] == []
+    assert retimed.timing["first_pass_verdict"] == "unexplained (best candidate: bridge_stiffness)"
+    got = np.array([retimed.timing["delays_s"][f"{s}.{q}"] for s, q in CHANNELS])
+    assert np.max(np.abs(got - DELAYS_S)) < 1e-3, got

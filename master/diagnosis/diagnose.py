@@ -191,8 +191,10 @@ def diagnose(campaign_dir, out_dir=None, baseline_model: str = "tmo",
     ex = executor if executor is not None else fan_out(workers, scheduler)
     try:
         run = _search(ctx, ex, effects, thresholds)
-        if run["decision"].get("verdicts") and ctx.untimed:
-            retimed = _second_timing_pass(ctx, ex, effects, run["decision"])
+        found, first_verdict = retiming_basis(ctx, run["decision"], run["scored"], thresholds)
+        if found and ctx.untimed:
+            retimed = _second_timing_pass(ctx, ex, effects, run["decision"], found,
+                                          first_verdict)
             if retimed is not None:
                 first = run
                 ctx = retimed
@@ -225,17 +227,39 @@ def diagnose(campaign_dir, out_dir=None, baseline_model: str = "tmo",
     return report
 
 
-def _second_timing_pass(ctx, ex, effects, decision):
+def retiming_basis(ctx, decision, scored, thresholds) -> tuple[list, str]:
+    """(candidates, verdict) the second timing pass is calibrated on top of: the effects a
+    first search found; or, where it found none (``unexplained``) on records left as
+    measured, its best candidate that shrinks the held-out gap significantly (z ≥
+    ``thresholds.z_min``) — a joint's or a flat's impacts dominate the misfit, the first
+    calibration was refused for them, and the candidates then compete against a misfit
+    that is mostly timing; ([], "") where there is none."""
+    if decision.get("verdicts"):
+        return [v["candidate"] for v in decision["verdicts"]], decision["verdict"]
+    if ctx.timing.get("applied") or decision.get("verdict") != "unexplained":
+        return [], ""
+    ok = [c for c in scored if c.get("holdout_after") is not None and c["shrink"] > 0
+          and c["z"] >= thresholds.z_min]
+    if not ok:
+        return [], ""
+    return [ok[0]], f"unexplained (best candidate: {ok[0]['effect']})"
+
+
+def _second_timing_pass(ctx, ex, effects, decision, found=None, first_verdict=None):
     """The context re-timed against the model with the effects a first search found
-    (``decision``: its :func:`.decide.forward_select` result), or None (then ``ctx.timing``
-    gets the attempt under ``second_pass``); METHOD.md §1, "Second pass".
+    (``decision``: its :func:`.decide.forward_select` result; ``found``: the candidates to
+    re-time on, default its verdicts', with ``first_verdict`` recorded, default its
+    verdict — :func:`retiming_basis`), or None (then ``ctx.timing`` gets the attempt under
+    ``second_pass``); METHOD.md §1, "Second pass".
 
     Where the first calibration (against the baseline) was not applied, the second is
     taken when its own rule accepts it.  Where the first was applied, it was fitted with the
     effects' misfit in the records; the second is taken only when it also lowers the found
     model's gap² by :data:`RETIME_GAIN` against the first calibration's records.
     """
-    found = [v["candidate"] for v in decision["verdicts"]]
+    if found is None:
+        found = [v["candidate"] for v in decision["verdicts"]]
+    first_verdict = decision["verdict"] if first_verdict is None else first_verdict
     names = [c["effect"] for c in found]
     setup = _ModelSearch(ctx, ex, effects).setup_of(found)
     retimed, report = ctx.retimed(setup, names)
@@ -253,8 +277,9 @@ def _second_timing_pass(ctx, ex, effects, decision):
     if retimed is None:
         ctx.timing = {**ctx.timing, "second_pass": report}
         return None
-    retimed.timing = {**report, "first_pass_verdicts": names,
-                      "first_pass_verdict": decision["verdict"]}
+    verdicts = [v["effect"] for v in decision.get("verdicts") or ()]
+    retimed.timing = {**report, "first_pass_verdicts": verdicts,
+                      "first_pass_verdict": first_verdict}
     return retimed
 
 

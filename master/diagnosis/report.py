@@ -148,7 +148,7 @@ def markdown(report: dict) -> str:
         if timing.get("pass") == 2:
             lines += ["", "Second pass: calibrated against the model with "
                           f"{' + '.join(f'`{e}`' for e in timing.get('fitted_on_top_of', []))} "
-                          f"found by a first search (verdict `{timing.get('first_pass_verdict')}`)"
+                          f"from a first search (verdict `{timing.get('first_pass_verdict')}`)"
                           f"; the search was repeated on the re-timed records. First pass: "
                           f"{timing.get('first_pass', {}).get('reason', '?')}"]
         elif isinstance(timing.get("second_pass"), dict):
