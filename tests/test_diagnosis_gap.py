@@ -152,3 +152,22 @@ def test_a_candidate_that_worsens_a_channel_does_not_qualify():
                                   BANDS, LP)
     assert scored[0]["explained"] > 0.6 and scored[0]["z_channels"][0] < -5
     assert decide([p], [base], bd, scored)["verdict"] == "unexplained"
+
+
+def test_a_channel_left_within_a_sensor_gain_tolerance_is_not_made_worse():
+    """The displacement 1 % off before and 2 % off after (a transducer's gain is known to a
+    few per cent): significant under the noise, but no worse than the data can tell; the
+    candidate that fixes the acceleration qualifies.  At 10 % off it would not (above)."""
+    p, truth = _noise_passage(4)
+    base = truth.copy()
+    base[0] *= 1.01
+    base[1] *= 0.7
+    fix = truth.copy()
+    fix[0] *= 1.02
+    bd, scored = score_candidates([p], [base], [None], [_candidate("bridge_stiffness", [fix])],
+                                  BANDS, LP)
+    assert scored[0]["z_channels"][0] < -5                   # significantly worse ...
+    assert scored[0]["residual_rel_channels"][0] == pytest.approx(0.02 ** 2, rel=0.05)
+    assert decide([p], [base], bd, scored)["verdict"] == "bridge_stiffness"
+    strict = Thresholds(gain_tolerance=0.0)                   # the guard without tolerance
+    assert decide([p], [base], bd, scored, strict)["verdict"] == "unexplained"

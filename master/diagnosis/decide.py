@@ -18,7 +18,13 @@ One step (:func:`decide`):
 2. A candidate *qualifies* when z ≥ Z_MIN, explained ≥ EXPLAINED_MIN,
    shrink > 0 and it makes no channel significantly worse (per-channel
    z ≥ −Z_WORSE): an effect that fixes the acceleration at the price of the
-   displacement (or the reverse) is not the effect at work.  No qualifying
+   displacement (or the reverse) is not the effect at work.  A channel left
+   fitted within GAIN_TOLERANCE_REL of its measured energy's amplitude (its
+   residual energy below (3 %)² of it) is not made worse in a sense the data
+   can tell, however significant the change under noise: a transducer's gain
+   is known to a few per cent, and a displacement sensor 1.8 % off in gain
+   turns any refit of its channel into a z of −260 (independent field: an
+   entry step on top of a payload, the mid-span displacement 1.3 % → 2.1 % off).  No qualifying
    candidate: ``unexplained`` when before² > (1 + UNEXPLAINED_MARGIN)·floor²,
    otherwise ``none``.
 3. The best qualifying candidate (lowest held-out gap) is the verdict.  Any
@@ -62,7 +68,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .effects import CATALOGUE
-from .gap import breakdown, gap_of, improvement_z
+from .gap import breakdown, gap_of, improvement_z, relative_residual
 
 NONE_MARGIN = 0.25
 UNEXPLAINED_MARGIN = 1.0
@@ -71,6 +77,7 @@ EXPLAINED_MIN = 0.6
 Z_SEP = 3.0
 SEP_MIN = 0.1
 Z_WORSE = 5.0
+GAIN_TOLERANCE_REL = 0.03  # a channel fitted this close (in amplitude) is not made worse
 MAX_EFFECTS = 3
 JOINT_CANDIDATES = 2
 PART_MIN = 0.2             # a first effect that explains this much may start a pair
@@ -89,6 +96,7 @@ class Thresholds:
     z_sep: float = Z_SEP
     sep_min: float = SEP_MIN
     z_worse: float = Z_WORSE
+    gain_tolerance: float = GAIN_TOLERANCE_REL
     max_effects: int = MAX_EFFECTS
     joint_candidates: int = JOINT_CANDIDATES
     part_min: float = PART_MIN
@@ -104,7 +112,8 @@ class Thresholds:
         return dict(none_margin=self.none_margin, unexplained_margin=self.unexplained_margin,
                     z_min=self.z_min,
                     explained_min=self.explained_min, z_sep=self.z_sep, sep_min=self.sep_min,
-                    z_worse=self.z_worse, max_effects=self.max_effects,
+                    z_worse=self.z_worse, gain_tolerance=self.gain_tolerance,
+                    max_effects=self.max_effects,
                     joint_candidates=self.joint_candidates, part_min=self.part_min,
                     pair_explained_min=self.pair_explained_min, share_min=self.share_min)
 
@@ -118,6 +127,17 @@ class Level:
     gap: float
     floor: float
     signal: np.ndarray
+
+
+def spoils_a_channel(c: dict, t: Thresholds) -> bool:
+    """Whether scored candidate ``c`` makes a channel worse: its z < −``t.z_worse`` and,
+    where the scores have them, its relative residual energy left above
+    ``t.gain_tolerance``² (the module docstring, rule 2)."""
+    rel = c.get("residual_rel_channels")
+    if rel is None:
+        return min(c["z_channels"]) < -t.z_worse
+    return any(z < -t.z_worse and r > t.gain_tolerance ** 2
+               for z, r in zip(c["z_channels"], rel))
 
 
 def _sort_best_first(scored: list) -> list:
@@ -143,6 +163,8 @@ def score_step(held, base, level, candidates) -> list:
                      z=improvement_z(held, base, preds, level.signal),
                      z_channels=np.atleast_1d(improvement_z(held, base, preds, level.signal,
                                                             per_channel=True)).tolist(),
+                     residual_rel_channels=relative_residual(held, preds,
+                                                             level.signal).tolist(),
                      explained=(before ** 2 - after ** 2) / excess if excess > 0 else 0.0)
         else:
             c.update(holdout_before=before, holdout_after=None, shrink=None, z=None,
@@ -184,7 +206,7 @@ def decide(held, base, bd, scored, thresholds: Thresholds = Thresholds()) -> dic
         return out
     ok = [c for c in scored if c["holdout_after"] is not None]
     qualifying = [c for c in ok if c["z"] >= t.z_min and c["explained"] >= t.explained_min
-                  and c["shrink"] > 0 and min(c["z_channels"]) >= -t.z_worse]
+                  and c["shrink"] > 0 and not spoils_a_channel(c, t)]
     if not qualifying:
         best = ok[0] if ok else None
         if before ** 2 <= (1.0 + t.unexplained_margin) * floor ** 2:
@@ -361,7 +383,7 @@ def forward_select(held, base, bd, scored, search: Search | None = None,
         # no single effect qualifies: does the best significant one, with a second on top
         # of it, explain the excess together (each step's guards, a higher bar together)?
         starts = [c for c in scored if c["holdout_after"] is not None and c["shrink"] > 0
-                  and c["z"] >= t.z_min and min(c["z_channels"]) >= -t.z_worse
+                  and c["z"] >= t.z_min and not spoils_a_channel(c, t)
                   and c["explained"] >= t.part_min][:1]
         for c0 in starts:
             lvl = Level(c0["holdout_after"], level.floor, level.signal)

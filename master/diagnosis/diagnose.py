@@ -332,7 +332,7 @@ def _candidate_entry(c: dict) -> dict:
              "shrink": c["shrink"], "status": c["status"], "z": c["z"],
              "explained": c["explained"], "calibration_gap": c.get("calibration_gap"),
              "simulations": c.get("simulations"), "wall_time_s": c.get("wall_time_s")}
-    for key in ("error", "reason", "notes", "z_vs_best", "z_channels"):
+    for key in ("error", "reason", "notes", "z_vs_best", "z_channels", "residual_rel_channels"):
         if key in c:
             entry[key] = c[key]
     if c.get("nuisance"):
