@@ -23,7 +23,7 @@ Damping and timing: the baseline span is damped by the diagnosing model's
 law (:func:`.models.band_damping`: Rayleigh with ξ1 at f1 and at the band
 limit), and once the step is chosen the campaign's measurement timing —
 channel delays, per-passage speed scatter — is calibrated against it and
-applied where timing is most of the misfit (:mod:`.timing`; ``ctx.timing``).
+applied where timing is a large part of the misfit (:mod:`.timing`; ``ctx.timing``).
 
 Split: passages keep the ``role`` the campaign gives them.  Where no role is
 given, the passages are ordered by speed and every second one, starting
@@ -138,7 +138,7 @@ class DiagnosisContext:
 
         The calibration starts from the passages as measured (``untimed``), so the first
         pass's values do not carry over.  The context is None when that calibration is
-        not applied (its own rule: gap² against ``setup`` down by half, nothing at a
+        not applied (its own rule: gap² against ``setup`` down by a third, nothing at a
         bound); otherwise it has the refined passages and no baseline yet.  The timing
         report is the calibration's with ``pass`` 2, ``fitted_on_top_of`` and the first
         pass's report (``first_pass``).

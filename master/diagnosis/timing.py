@@ -30,9 +30,11 @@ baseline model (:func:`calibrate_timing`):
   as likely model error as a detector's), delays and speeds are fitted again
   with the geometric mean held at 1.
 
-The calibration is *applied* only where timing is what the baseline's
-misfit is made of: when it lowers the baseline's gap² by at least
-:data:`ACCEPT_GAP2_DROP` and no value sits at its bound.  A large effect
+The calibration is *applied* only where timing is a large part of the
+baseline's misfit: when it lowers the baseline's gap² by at least
+:data:`ACCEPT_GAP2_DROP` (a third: a first pass biased by an effect is
+corrected by the second pass against the effects found, a refused one leaves
+the search a misfit mostly of timing) and no value sits at its bound.  A large effect
 (a 25 % stiffness change turns the modal phases by far more than a chain
 delay) would otherwise be partly absorbed by delays and speeds at their
 bounds; then the records are used as measured, and the report says why.
@@ -65,7 +67,7 @@ SPEED_ITERATIONS = 3
 TIMING_ROUNDS = 4             # joint Gauss–Newton steps per linearisation
 OUTER_ROUNDS = 2              # linearisations (runs at the current speeds)
 COMMON_REFIT_BOUND = 0.02     # |log common speed factor| below which the delays are refitted with it at 1
-ACCEPT_GAP2_DROP = 0.5        # applied only where timing is most of the baseline's misfit
+ACCEPT_GAP2_DROP = 1.0 / 3.0  # applied only where timing is a large part of the baseline's misfit
 SPEED_BAND_F1 = 1.5            # the speed fit uses content below this × f1
 
 
@@ -324,7 +326,7 @@ def calibrate_timing(passages, setup, simulate, f1_hz: float, nuisances=None) ->
                                      if at_bound else
                                      f"{model} gap² falls by only {drop:.0%} (< "
                                      f"{ACCEPT_GAP2_DROP:.0%})")
-                  + ": the misfit is not mostly timing, the records are used as measured")
+                  + ": timing is not a large part of the misfit, the records are used as measured")
         refined = list(passages)
     calibration = TimingCalibration(
         applied=applied, reason=reason,
