@@ -89,7 +89,7 @@ def test_a_group_that_holds_a_parameter_alone_is_not_checked():
     assert G == 0 and not cov.any()      # three groups of no information are not three groups
 
 
-def test_an_asymmetric_joint_depth_interval_covers_the_true_depth():
+def test_an_asymmetric_joint_depth_interval_covers_the_true_depth(monkeypatch):
     """The independent field's battered joint (two half-cosines, lowest point at 0.7 of its
     1.69 m) is not the model's versine: every passage fits a depth a little off in its own
     way: the jackknife's interval holds the true 4.6 mm and is more than twice the sandwich's
@@ -111,11 +111,8 @@ def test_an_asymmetric_joint_depth_interval_covers_the_true_depth():
         seen["sandwich"] = sandwich_covariance(obj, J, e, ridge)
         return real(obj, J, e, ridge)
 
-    track.interval_covariance = spy
-    try:
-        again = CATALOGUE["rail_joint"].fit(ctx)
-    finally:
-        track.interval_covariance = real
+    monkeypatch.setattr(track, "interval_covariance", spy)
+    again = CATALOGUE["rail_joint"].fit(ctx)
     assert again.intervals == fit.intervals
     sd_sandwich = np.sqrt(seen["sandwich"][1, 1])
     assert 2 * INTERVAL_Z * sd_sandwich < 0.5 * (hi - lo)

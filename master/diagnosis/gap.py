@@ -239,22 +239,23 @@ def gap_of(passages, predictions, signal=None, weights=None) -> float:
     reuse (else :func:`channel_weights`).
     """
     w = _weights(passages, signal, weights)
-    E = np.zeros(w.size)
+    return float(np.sqrt(np.sum(w * _residual_energy(passages, predictions))))
+
+
+def _residual_energy(passages, predictions) -> np.ndarray:
+    """Σ over passages of each channel's residual energy after t = 0, (C,)."""
+    E = 0.0
     for p, y in zip(passages, predictions):
         m = p.time_s >= 0.0
-        E += ((p.measured[:, m] - y[:, m]) ** 2).sum(axis=1)
-    return float(np.sqrt(np.sum(w * E)))
+        E = E + ((p.measured[:, m] - y[:, m]) ** 2).sum(axis=1)
+    return np.asarray(E, dtype=float)
 
 
 def relative_residual(passages, predictions, signal=None) -> np.ndarray:
     """Each channel's residual energy after t = 0 over its measured energy S_c, (C,):
     0 for a perfect match, (0.03)² for a channel 3 % off in amplitude."""
     S = signal_energy(passages) if signal is None else np.asarray(signal, dtype=float)
-    E = np.zeros(S.size)
-    for p, y in zip(passages, predictions):
-        m = p.time_s >= 0.0
-        E += ((p.measured[:, m] - y[:, m]) ** 2).sum(axis=1)
-    return E / S
+    return _residual_energy(passages, predictions) / S
 
 
 def breakdown(passages, predictions, bands, lowpass_hz: float, extra_floor=None,

@@ -241,53 +241,21 @@ def calibrate_timing(passages, setup, simulate, f1_hz: float, nuisances=None) ->
     if cols is not None:       # the effects alone, at the records' own timing
         coef = _effect_coefficients(passages, [p.measured - y for p, y in zip(passages, y0)],
                                     cols, weights)
-        gap_reference = float(gap_of(passages, [y + c @ coef for y, c in zip(y0, cols)]))
-    effect_part = (lambda k: 0.0) if cols is None else (lambda k: cols[k] @ coef)
-    logs, predictors, fitted = [], [], []
+        gap_reference = float(gap_of(passages, [y + _effects(cols, k, coef)
+                                                for k, y in enumerate(y0)]))
+    logs, predictors, runs = [], [], []
     for k, (p, y) in enumerate(zip(passages, y0)):
         def predict(s, p=p):
             return simulate(setup, replace(p, speed_kmh=p.speed_kmh * math.exp(s)))
-        s, ys = fit_speed_factor(p, p.measured - effect_part(k), predict, y, weights, rows,
-                                 edge)
+        s, ys = fit_speed_factor(p, p.measured - _effects(cols, k, coef), predict, y, weights,
+                                 rows, edge)
         logs.append(s)
         predictors.append(predict)
-        fitted.append(np.asarray(ys) + effect_part(k))
+        runs.append(np.asarray(ys))
     logs = np.asarray(logs, dtype=float)
-
-    def refine(logs, zero_mean: bool):
-        """The joint Gauss–Newton refinement from ``logs`` (delays from the grid first):
-        (logs, delays, predictions at them, their speed derivatives)."""
-        nonlocal coef
-        delays = None
-        # a channel delay looks like a speed change to the speed fit (and the reverse):
-        # refine both together, Gauss–Newton on every channel, linear in the speed about
-        # runs at the current speeds (re-run after each round: the acceleration's phase
-        # turns fast with the speed), the delays through the aligned signals' time
-        # derivative
-        fitted = first_fitted if not zero_mean else None
-        for outer in range(OUTER_ROUNDS):
-            if outer or fitted is None:     # else: the speed fit's own runs
-                base = [np.asarray(predict(s)) for predict, s in zip(predictors, logs)]
-            else:
-                base = [y - effect_part(k) for k, y in enumerate(fitted)]
-            derivatives = [(np.asarray(predict(s + LOCAL_PROBE)) - y) / LOCAL_PROBE
-                           for predict, s, y in zip(predictors, logs, base)]
-            fitted = [y + effect_part(k) for k, y in enumerate(base)]
-            if delays is None:
-                delays = fit_delays(passages, fitted)
-            for _ in range(TIMING_ROUNDS):
-                d_logs, d_delays, d_coef = _joint_step(passages, delays, fitted, derivatives,
-                                                       weights, cols, zero_mean)
-                logs = np.clip(logs + d_logs, -0.15, 0.15)
-                delays = np.clip(delays + d_delays, -MAX_DELAY_S, MAX_DELAY_S)
-                coef = coef + d_coef
-                fitted = [y + d * dy + (0.0 if cols is None else cols[k] @ d_coef)
-                          for k, (y, d, dy) in enumerate(zip(fitted, d_logs, derivatives))]
-        return logs, delays, fitted, derivatives
-
-    first_fitted = fitted
-    coef_start = coef.copy()
-    logs, delays, fitted, derivatives = refine(logs, False)
+    coef_alone = coef
+    logs, delays, coef, fitted, derivatives = _refine(passages, predictors, weights, cols,
+                                                      logs, coef_alone, runs, zero_mean=False)
     common = float(np.mean(logs))
     refitted = abs(common) <= COMMON_REFIT_BOUND
     if refitted:
@@ -296,8 +264,9 @@ def calibrate_timing(passages, setup, simulate, f1_hz: float, nuisances=None) ->
         # to a model that is not used (independent field, an entry step and a payload:
         # a common −0.8 % pushed three delays to −20 ms), so they are fitted again with
         # the speeds' geometric mean held at the recorded one
-        coef = coef_start.copy()
-        logs, delays, fitted, derivatives = refine(logs - common, True)
+        logs, delays, coef, fitted, derivatives = _refine(
+            passages, predictors, weights, cols, logs - common, coef_alone, None,
+            zero_mean=True)
     left_in_data = common
     common = float(np.mean(logs))
     deviation = np.clip(logs - common, -MAX_SPEED_DEVIATION, MAX_SPEED_DEVIATION)
@@ -342,6 +311,42 @@ def calibrate_timing(passages, setup, simulate, f1_hz: float, nuisances=None) ->
         mean_speed_held=refitted)
     log.info("timing calibration %s", reason)
     return refined, calibration
+
+
+def _effects(cols, k: int, coef: np.ndarray):
+    """Passage ``k``'s prediction change (C, n) by the effects fitted beside the timing
+    (0 without any)."""
+    return 0.0 if cols is None else cols[k] @ coef
+
+
+def _refine(passages, predictors, weights, cols, logs, coef, runs, zero_mean: bool) -> tuple:
+    """The joint Gauss–Newton refinement of delays, log speed factors ``logs`` and effect
+    coefficients ``coef`` (delays from the grid first); ``runs``: the predictions at
+    ``logs`` without effects where they are at hand (the speed fit's own), else None;
+    ``zero_mean``: the log speed factors' mean is held.  Returns (logs, delays, coef,
+    predictions with the effects, their speed derivatives)."""
+    delays = None
+    # a channel delay looks like a speed change to the speed fit (and the reverse): refine
+    # both together, Gauss–Newton on every channel, linear in the speed about runs at the
+    # current speeds (re-run after each round: the acceleration's phase turns fast with the
+    # speed), the delays through the aligned signals' time derivative
+    for outer in range(OUTER_ROUNDS):
+        if outer or runs is None:
+            runs = [np.asarray(predict(s)) for predict, s in zip(predictors, logs)]
+        derivatives = [(np.asarray(predict(s + LOCAL_PROBE)) - y) / LOCAL_PROBE
+                       for predict, s, y in zip(predictors, logs, runs)]
+        fitted = [y + _effects(cols, k, coef) for k, y in enumerate(runs)]
+        if delays is None:
+            delays = fit_delays(passages, fitted)
+        for _ in range(TIMING_ROUNDS):
+            d_logs, d_delays, d_coef = _joint_step(passages, delays, fitted, derivatives,
+                                                   weights, cols, zero_mean)
+            logs = np.clip(logs + d_logs, -0.15, 0.15)
+            delays = np.clip(delays + d_delays, -MAX_DELAY_S, MAX_DELAY_S)
+            coef = coef + d_coef
+            fitted = [y + d * dy + _effects(cols, k, d_coef)
+                      for k, (y, d, dy) in enumerate(zip(fitted, d_logs, derivatives))]
+    return logs, delays, coef, fitted, derivatives
 
 
 def _effect_coefficients(passages, residuals, cols, weights) -> np.ndarray:

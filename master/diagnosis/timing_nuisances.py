@@ -2,9 +2,9 @@
 
 A channel delay shifts a response in time; so, in part, does a heavier train,
 a stiffer or less damped span or a step at the span's entry: fitted against
-the baseline alone, the delays absorb such effects (independent field, an
-entry step of −7.3 mm with a 7.5 t payload: three delays ran to the −20 ms
-bound and the timing could not be used).  :class:`EffectNuisances` gives the
+the baseline alone, the delays absorb part of such effects (own-model records
+of a span 1 % less stiff: 3.4 ms off the chains' delays, 1.1 ms with the
+stiffness fitted beside them).  :class:`EffectNuisances` gives the
 timing calibration (:func:`.timing.calibrate_timing`) each of these effects
 linearised about the model — the prediction's change per unit of its
 parameter, one run (or one multi-column run) per passage each — to fit beside
@@ -79,9 +79,8 @@ class EffectNuisances:
     def columns(self, passage, baseline: np.ndarray) -> np.ndarray:
         """(C, n, E) change of ``passage``'s prediction per unit of each effect's parameter,
         ``baseline`` (C, n) its prediction by ``setup``."""
-        steps = [n for n in self.names if n.startswith("entry_step@")]
         step_cols = {}
-        if steps:
+        if any(n.startswith("entry_step@") for n in self.names):
             cols = simulate_columns(self.setup, passage, ProfileInputs(
                 [EntryStep(UNIT_M, x, ENTRY_STEP_RAMP_M) for x in ENTRY_STEP_STARTS_M]))
             step_cols = {entry_step_label(x): cols[:, :, k] / UNIT_M
