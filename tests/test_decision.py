@@ -196,6 +196,42 @@ def test_two_effects_that_neither_explains_alone_are_found_together(tmp_path, fi
     _check_shares(out)
 
 
+def test_a_pair_beside_a_model_form_rest_is_named_with_the_rest_unexplained(tmp_path, filtered):
+    """As on the independent field (an entry step and a payload; even the true pair leaves
+    28 % of the excess): the second effect explains less than 60 % of what the first leaves
+    and the pair less than 80 % together, but each part is significant and large: both are
+    named, and what is left is ``unexplained`` with its share."""
+    ctx = _campaign(tmp_path / "pair_rest", {"payload": 0.5, "entry_step": 1.5, "unknown": 2.0},
+                    seed=14)
+    out, single, search, _ = _select(ctx, filtered, {"payload": 0.5, "entry_step": 1.5,
+                                                     "damping": 1.0},
+                                     offered=("entry_step", "damping", "payload"),
+                                     fitted={"payload": 0.5, "entry_step": 1.5}, refits=True)
+    assert single["verdict"] == "unexplained"
+    assert sorted(v["effect"] for v in out["verdicts"]) == ["entry_step", "payload"]
+    second = out["steps"][0]["candidates"][0]
+    assert second["effect"] == out["verdicts"][1]["effect"]
+    assert 0.2 <= second["explained"] < 0.6
+    assert out["remaining"] == "unexplained"
+    assert 0.2 < out["remaining_share"] < 0.4
+    _check_shares(out)
+
+
+def test_a_pair_that_leaves_most_of_the_excess_stays_unexplained(tmp_path, filtered):
+    """The same pair beside a larger unknown rest: together they remove less than 60 %,
+    so neither is named."""
+    ctx = _campaign(tmp_path / "pair_big_rest",
+                    {"payload": 0.5, "entry_step": 1.5, "unknown": 3.0}, seed=14)
+    out, single, search, _ = _select(ctx, filtered, {"payload": 0.5, "entry_step": 1.5,
+                                                     "damping": 1.0},
+                                     offered=("entry_step", "damping", "payload"),
+                                     fitted={"payload": 0.5, "entry_step": 1.5}, refits=True)
+    assert single["verdict"] == "unexplained"
+    assert out["verdict"] == "unexplained" and out["verdicts"] == []
+    assert out["steps"][0].get("tentative")
+    assert out["steps"][0]["candidates"][0]["explained"] >= 0.2   # significant, but too little
+
+
 def test_a_partial_effect_beside_an_unknown_rest_stays_unexplained(tmp_path, filtered):
     """One effect explains a part, nothing in the catalogue the rest: no verdict."""
     ctx = _campaign(tmp_path / "part", {"payload": 0.4, "unknown": 2.5}, seed=15)

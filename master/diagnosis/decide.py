@@ -47,9 +47,13 @@ effects fitted again on top of them (kept where that lowers the held-out
 gap), and a later effect that no longer improves the final model
 significantly, or removes less than SHARE_MIN of the baseline's excess in it,
 is dropped.  When no single effect qualifies, the best
-significant one (explaining at least PART_MIN) may start the search: the pair
-is accepted when together the two remove at least PAIR_EXPLAINED_MIN of the
-excess.  A step that finds no qualifying candidate ends the search:
+significant one (explaining at least PART_MIN) may start the search: a second
+effect on top of it must pass the step's guards with PART_MIN in place of
+EXPLAINED_MIN, and the pair is accepted when together the two remove at least
+PAIR_EXPLAINED_MIN of the excess (the same bar as one effect's: on the
+independent field even the true pair, with the field's own step shape and
+place, removes only 72 % of an entry step + payload campaign's excess; the
+rest is model form the catalogue does not hold).  A step that finds no qualifying candidate ends the search:
 what is left is ``unexplained`` (rule 2's margin) or at the floor
 (``none``).  Each effect k found gets its *share* of the baseline's excess
 that it removes,
@@ -63,7 +67,7 @@ from __future__ import annotations
 
 import math
 from abc import ABC, abstractmethod
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -81,7 +85,7 @@ GAIN_TOLERANCE_REL = 0.03  # a channel fitted this close (in amplitude) is not m
 MAX_EFFECTS = 3
 JOINT_CANDIDATES = 2
 PART_MIN = 0.2             # a first effect that explains this much may start a pair
-PAIR_EXPLAINED_MIN = 0.8   # what a pair must explain together when neither qualifies alone
+PAIR_EXPLAINED_MIN = 0.6   # what a pair must explain together when neither qualifies alone
 SHARE_MIN = 0.05           # a later effect must remove this share of the baseline's excess
 # effect -> the simpler catalogue effects that are special cases of it (parsimony)
 NESTED = {e.id: e.special_cases for e in CATALOGUE.values() if e.special_cases}
@@ -389,8 +393,11 @@ def forward_select(held, base, bd, scored, search: Search | None = None,
             lvl = Level(c0["holdout_after"], level.floor, level.signal)
             if lvl.gap ** 2 <= (1.0 + t.none_margin) * level.floor ** 2:
                 continue
+            # the second of a pair needs what the first needed (z, no channel worse, at
+            # least PART_MIN of what is left); the pair together needs PAIR_EXPLAINED_MIN
             step_scored, d, rec = _next_step(held, search, [c0], [c0["effect"]],
-                                             c0["holdout_predictions"], lvl, t)
+                                             c0["holdout_predictions"], lvl,
+                                             replace(t, explained_min=t.part_min))
             refits += rec
             together = None
             if d["chosen"] is not None:
