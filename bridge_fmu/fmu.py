@@ -243,7 +243,8 @@ class BridgeSlave(TableSlave):
         return decode_state(data)
 
 
-PROFILE_PARAMETERS = ("entry_step_height_m", "entry_step_ramp_m", "rail_joint_x_m",
+PROFILE_PARAMETERS = ("entry_step_height_m", "entry_step_ramp_m", "entry_step_x_m",
+                      "rail_joint_x_m",
                       "rail_joint_depth_m", "rail_joint_length_m", "track_irregularity_rms_m",
                       "track_irregularity_seed", "track_irregularity_x_start_m",
                       "track_irregularity_x_end_m", "track_profile_n", "track_profile_x0_m",
@@ -340,7 +341,13 @@ def rail_profile(p: dict, span_m: float) -> RailProfile:
     """
     parts: list[RailProfile] = []
     if p["entry_step_height_m"] != 0.0:
-        parts.append(EntryStep(p["entry_step_height_m"], 0.0, p["entry_step_ramp_m"]))
+        x, ramp = p["entry_step_x_m"], p["entry_step_ramp_m"]
+        if not math.isfinite(x):
+            raise BridgeParameterError("entry_step_x_m", x, "must be finite")
+        if not (math.isfinite(ramp) and ramp > 0):
+            raise BridgeParameterError("entry_step_ramp_m", ramp,
+                                       "must be a positive finite length")
+        parts.append(EntryStep(p["entry_step_height_m"], x, ramp))
     if p["rail_joint_depth_m"] != 0.0:
         x = p["rail_joint_x_m"]
         if not 0.0 <= x <= span_m:

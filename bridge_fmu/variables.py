@@ -132,6 +132,9 @@ def _parameters() -> list[FmiVariable]:
             "approach, positive downward (> 0: the span's rail lies lower); 0 = no step."),
         par("entry_step_ramp_m", "m", 0.3,
             "Length over which the wheel rides across the entry step [m], > 0."),
+        par("entry_step_x_m", "m", 0.0,
+            "Position of the middle of the entry step's ramp from the entry support [m] "
+            "(< 0: on the approach); the ramp runs from x - ramp/2 to x + ramp/2."),
         par("rail_joint_x_m", "m", 0.5 * p.span_m,
             "Position of a dipped rail joint from the entry support [m]."),
         par("rail_joint_depth_m", "m", 0.0,

@@ -135,7 +135,8 @@ def test_track_effect_parameters_reach_the_bridge_fmu(built_fmus):
     from master.diagnosis.effects import bridge_fmu_parameters
     sc = short()
     spline = BSplineProfile(-3.0, 0.5, 4e-4 * np.sin(np.arange(30)))   # an identified rail
-    profile = CompositeProfile([EntryStep(0.003), RailJoint(4.0, 0.002), spline])
+    # an entry step whose ramp starts on the approach (entry_step_x_m ≠ 0)
+    profile = CompositeProfile([EntryStep(0.003, -0.12, 0.4), RailJoint(4.0, 0.002), spline])
     smooth = run_monolithic(sc, progress=False)
     ref = run_monolithic(sc, profile=profile, progress=False)
     assert rel_l2(smooth.acceleration_m_s2, ref.acceleration_m_s2) > 0.1   # the effect matters

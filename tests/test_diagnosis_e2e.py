@@ -136,15 +136,17 @@ def test_fmu_parameters_of_model_setups():
     from master.diagnosis.effects import NoFmuParameters, bridge_fmu_parameters
     assert bridge_fmu_parameters(None) == {}
     assert bridge_fmu_parameters(EntryStep(-0.002, ramp_m=0.5)) == {
-        "entry_step_height_m": -0.002, "entry_step_ramp_m": 0.5}
+        "entry_step_height_m": -0.002, "entry_step_ramp_m": 0.5, "entry_step_x_m": 0.0}
+    assert bridge_fmu_parameters(EntryStep(0.002, x_m=-0.2))["entry_step_x_m"] == -0.2
     assert bridge_fmu_parameters(RandomIrregularity(1e-3, -15.0, 30.0, seed=4))[
         "track_irregularity_seed"] == 4
     spline = bridge_fmu_parameters(BSplineProfile(-20.0, 0.5, np.arange(12) * 1e-5))
     assert spline["track_profile_n"] == 12 and spline["track_profile_coefficient[12]"] == 1.1e-4
     with pytest.raises(NoFmuParameters, match="BSplineProfile"):
         bridge_fmu_parameters(BSplineProfile(-20.0, 0.5, np.zeros(257)))
-    with pytest.raises(NoFmuParameters, match="EntryStep"):
-        bridge_fmu_parameters(EntryStep(0.002, x_m=3.0))
+    from bridge_fmu.track import CompositeProfile
+    with pytest.raises(NoFmuParameters, match="EntryStep"):     # the FMU takes one step
+        bridge_fmu_parameters(CompositeProfile([EntryStep(0.002), EntryStep(0.001, x_m=3.0)]))
 
 
 def test_the_no_timing_flag_reaches_the_diagnosis(monkeypatch, tmp_path):

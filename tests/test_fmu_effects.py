@@ -27,7 +27,8 @@ pytestmark = pytest.mark.integration
 
 H = 0.004
 PORTS = range(1, 5)
-TRACK = dict(entry_step_height_m=0.003, rail_joint_x_m=4.0, rail_joint_depth_m=0.002,
+TRACK = dict(entry_step_height_m=0.003, entry_step_x_m=-0.1, entry_step_ramp_m=0.4,
+             rail_joint_x_m=4.0, rail_joint_depth_m=0.002,
              track_irregularity_rms_m=0.001, track_irregularity_seed=7,
              track_irregularity_x_start_m=-15.0, track_irregularity_x_end_m=30.0)
 PAYLOAD_KG = 6000.0
@@ -88,7 +89,8 @@ def test_effect_parameters_match_the_monolithic_solver(built_fmus, open_fmu):
     n_steps = 320
     w_fmu, F_fmu = _cosimulate(built_fmus, open_fmu, base, n_steps)
     profile = CompositeProfile((
-        EntryStep(TRACK["entry_step_height_m"], 0.0, 0.3),
+        EntryStep(TRACK["entry_step_height_m"], TRACK["entry_step_x_m"],
+                  TRACK["entry_step_ramp_m"]),
         RailJoint(TRACK["rail_joint_x_m"], TRACK["rail_joint_depth_m"], 1.0),
         RandomIrregularity(TRACK["track_irregularity_rms_m"], -15.0, 30.0, seed=7)))
     flat = WheelFlat(FLAT["wheel_flat_depth_m"], car.wheel_radius_m, 1, 4,
@@ -108,6 +110,8 @@ def test_effect_parameters_match_the_monolithic_solver(built_fmus, open_fmu):
 @pytest.mark.parametrize("fmu_name, values, needle", [
     ("Bridge.fmu", {"rail_joint_depth_m": 0.002, "rail_joint_x_m": 45.0}, "rail_joint_x_m"),
     ("Bridge.fmu", {"track_irregularity_rms_m": -0.001}, "rms_m"),
+    ("Bridge.fmu", {"entry_step_height_m": 0.002, "entry_step_x_m": float("inf")},
+     "entry_step_x_m"),
     ("Bridge.fmu", {"track_profile_n": 300}, "track_profile_n"),
     ("Bridge.fmu", {"track_profile_n": 4, "track_profile_spacing_m": -0.5},
      "track_profile_spacing_m"),

@@ -15,20 +15,28 @@ from master.diagnosis.models import simulate
 from test_diagnosis_channels import V1, _clean, _context, _noisy, _setup
 
 
-@pytest.mark.parametrize("ramp_m, expected", [(1.2, 1.2), (2.0, 2.4)])
-def test_entry_step_fits_its_ramp_length(ramp_m, expected):
+@pytest.mark.parametrize("ramp_m, x_m", [(1.2, 0.0), (2.0, 0.0), (0.5, -0.2), (0.4, 0.15)])
+def test_entry_step_fits_its_ramp_length_and_place(ramp_m, x_m):
+    """Ramps on the grid and off it, centred on the joint and not: the fitted ramp and the
+    place of its middle are the true ones to within the refined grid's step."""
     base, sensors = _setup("KO30", "R")
-    truth = apply_effect(base, "entry_step", {"height_m": 0.005, "ramp_m": ramp_m})
+    truth = apply_effect(base, "entry_step", {"height_m": 0.005, "ramp_m": ramp_m, "x_m": x_m})
     ctx = _context(base, sensors, _noisy(_clean(truth, sensors, V1, (40, 60)), V1, seed=3))
     fit = CATALOGUE["entry_step"].fit(ctx)
-    assert fit.nuisance["ramp_m"] == expected
-    assert fit.parameters["height_m"] == pytest.approx(0.005, rel=0.1 if ramp_m == expected else 0.2)
+    assert fit.nuisance["ramp_m"] == pytest.approx(ramp_m, rel=0.2)
+    assert fit.nuisance["x_m"] == pytest.approx(x_m, abs=0.1 * ramp_m)
+    assert fit.parameters["height_m"] == pytest.approx(0.005, rel=0.1)
+    lo, hi = fit.intervals["height_m"]
+    assert lo <= 0.005 <= hi
     # the model the report's parameters and nuisance rebuild is the fitted one
     again = CATALOGUE["entry_step"].calibrated_setup(base, fit.parameters, fit.nuisance)
-    assert again.profile.ramp_m == fit.setup.profile.ramp_m == expected
-    # with the model's 0.3 m ramp (no nuisance) the same height fits the records worse
+    assert (again.profile.ramp_m, again.profile.x_m) == (fit.setup.profile.ramp_m,
+                                                         fit.setup.profile.x_m)
+    assert (again.profile.ramp_m, again.profile.x_m) == (fit.nuisance["ramp_m"],
+                                                         fit.nuisance["x_m"])
+    # with the model's 0.3 m ramp at the joint (no nuisance) the same height fits worse
     fixed = CATALOGUE["entry_step"].calibrated_setup(base, fit.parameters, {})
-    assert fixed.profile.ramp_m == 0.3
+    assert (fixed.profile.ramp_m, fixed.profile.x_m) == (0.3, 0.0)
     held = ctx.passages
     assert gap_of(held, [simulate(again, p) for p in held]) \
         < gap_of(held, [simulate(fixed, p) for p in held])
@@ -61,6 +69,13 @@ def test_a_bad_length_nuisance_is_refused_by_name(bad):
                                                  {"length_m": bad})
     with pytest.raises(EffectError, match="nuisance ramp_m"):
         CATALOGUE["entry_step"].calibrated_setup(base, {"height_m": 0.002}, {"ramp_m": bad})
+
+
+@pytest.mark.parametrize("bad", [float("nan"), float("inf"), "left", True])
+def test_a_bad_position_nuisance_is_refused_by_name(bad):
+    base, _ = _setup("KO30", "R")
+    with pytest.raises(EffectError, match="nuisance x_m"):
+        CATALOGUE["entry_step"].calibrated_setup(base, {"height_m": 0.002}, {"x_m": bad})
 
 
 def test_the_joint_scan_covers_the_centre_between_two_comb_starts():

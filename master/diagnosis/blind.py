@@ -439,6 +439,8 @@ def _model_parameters(effect_id: str, params: dict, hidden: dict, answer: dict, 
     out = dict(params)
     if effect_id == "entry_step":
         out["ramp_m"] = h.get("ramp_m", 0.3)
+        if "start_m" in h:        # the field's ramp starts there; the model's is centred
+            out["x_m"] = h["start_m"] + 0.5 * out["ramp_m"]
     elif effect_id == "rail_joint":
         out["length_m"] = h.get("length_m", 1.0)
     elif effect_id == "track_irregularity":

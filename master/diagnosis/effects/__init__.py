@@ -19,7 +19,7 @@ id                        parameters [range]           model change
 ``track_irregularity``    rms_m [2e-4, 6e-3]           random rail profile (ORE B176 shape)
                                                        over approach and span, or an
                                                        identified profile (``profile``)
-``entry_step``            height_m [-0.015, 0.015]     :class:`EntryStep` at x = 0
+``entry_step``            height_m [-0.015, 0.015]     :class:`EntryStep` at the joint
 ``rail_joint``            x_m [0, span], depth_m       :class:`RailJoint` dip (x on any
                           [0, 0.008]                   field of a continuous span)
 ``support_flexibility``   stiffness_N_per_m            elastic bearings: every support (both
@@ -42,7 +42,7 @@ id                        parameters [range]           model change
 Nuisance parameters (not catalogue parameters, defaults in brackets):
 ``track_irregularity`` — ``seed`` [0], ``x_start_m`` [-15], ``x_end_m``
 [span], or ``profile`` (a RailProfile) instead of rms/seed; ``entry_step`` —
-``ramp_m`` [0.3]; ``rail_joint`` — ``length_m`` [1.0]; ``wheel_flat`` —
+``ramp_m`` [0.3], ``x_m`` [0, the ramp's middle]; ``rail_joint`` — ``length_m`` [1.0]; ``wheel_flat`` —
 ``wheelset`` [0], ``phase_m`` [0.0], ``path`` ["geometric"]
 (:class:`~.vehicle.WheelFlatEffect`).
 

@@ -244,4 +244,4 @@ def no_bridge_parameters(part, why: str = "") -> NoFmuParameters:
     from bridge_fmu.variables import PROFILE_COEFFICIENTS
     return NoFmuParameters(f"the bridge FMU has no parameters for this {type(part).__name__} rail "
                            f"profile{why or ''} (at most {PROFILE_COEFFICIENTS} B-spline "
-                           "coefficients, an entry step at x = 0)")
+                           "coefficients)")

@@ -27,6 +27,11 @@ JOINT_LENGTH_M = 1.0            # the dipped zone of a joint (default; fitted as
 # (a sharp step, the wheel's own contact patch) up to a few metres (a transition wedge);
 # a dipped joint spans 0.3 m (a battered joint) to about 3 m (a dipped weld zone).
 RAMP_LENGTHS_M = (0.1, 0.2, 0.3, 0.6, 1.2, 2.4)
+# where the ramp's middle lies, in ramp lengths from the abutment joint (x = 0): the ramp
+# holds the joint, from wholly on the approach (−½) to wholly on the span (+½)
+RAMP_CENTRES = tuple(np.linspace(-0.5, 0.5, 9))
+RAMP_REFINE_FACTORS = tuple(2.0 ** (k / 4) for k in (-2, -1, 0, 1, 2))
+RAMP_REFINE_CENTRES = tuple(np.linspace(-0.125, 0.125, 5))
 JOINT_LENGTHS_M = (0.3, 0.5, 0.8, 1.2, 1.8, 2.7)
 JOINT_STARTS = 4
 JOINT_SCAN_M = 0.4             # half-width of the wide scan around a comb start [m]
@@ -166,12 +171,17 @@ def _ridge_solve(A, b, lam):
 class EntryStepEffect(RailProfileEffect):
     """A step in rail level at the entry abutment joint.
 
-    Applied: :class:`EntryStep` of ``height_m`` at x = 0 with a half-sine
-    ramp of ``ramp_m`` (default 0.3 m).  Fit: the response is linear in the
-    height for a given ramp: one response column per ramp length of
-    :data:`RAMP_LENGTHS_M` (one multi-column run per passage), a least-squares
-    height for each, and the ramp of least calibration misfit, reported as the
-    nuisance ``ramp_m`` (a real step's ramp is not the model's 0.3 m).
+    Applied: :class:`EntryStep` of ``height_m`` with a half-sine ramp of
+    ``ramp_m`` (default 0.3 m) whose middle lies at ``x_m`` (default 0, the
+    abutment joint; < 0 on the approach).  Fit: the response is linear in the
+    height for a given ramp and place: one response column per ramp length of
+    :data:`RAMP_LENGTHS_M` × middle of :data:`RAMP_CENTRES` (ramp lengths from
+    the joint: the ramp holds the joint), one multi-column run per passage, a
+    least-squares height for each; then around the best a finer grid of
+    :data:`RAMP_REFINE_FACTORS` × :data:`RAMP_REFINE_CENTRES` (one more run).
+    The ramp and place of least calibration misfit are reported as the nuisance
+    ``ramp_m``, ``x_m`` (a real step's ramp is not the model's 0.3 m, nor is it
+    centred on the joint).
     """
 
     id = "entry_step"
@@ -181,37 +191,48 @@ class EntryStepEffect(RailProfileEffect):
     part_types = (EntryStep,)
 
     def profile_part(self, setup, params, check_range):
-        return EntryStep(self.number(params, "height_m", check_range), 0.0,
-                         float(params.get("ramp_m", ENTRY_RAMP_M)))
+        return EntryStep(self.number(params, "height_m", check_range),
+                         float(params.get("x_m", 0.0)), float(params.get("ramp_m", ENTRY_RAMP_M)))
 
     def bridge_parameters(self, part):
-        if part.x_m != 0.0:
-            raise no_bridge_parameters(part, f" at x = {part.x_m:g} m")
-        return dict(entry_step_height_m=part.height_m, entry_step_ramp_m=part.ramp_m)
+        return dict(entry_step_height_m=part.height_m, entry_step_ramp_m=part.ramp_m,
+                    entry_step_x_m=part.x_m)
 
     def calibrated_setup(self, setup, parameters, nuisance):
-        return self.apply(setup, {**parameters, **_lengths(nuisance, "ramp_m")})
+        return self.apply(setup, {**parameters, **_lengths(nuisance, "ramp_m"),
+                                  **_position(nuisance, "x_m")})
 
     def fit(self, ctx) -> CandidateFit:
         require_rail_contact(ctx)
         obj = Objective(ctx, ctx.calibration)
         r = obj.baseline_residual()
-        # one column per ramp length of the grid (one multi-column run per passage): the
-        # height is linear for each, the ramp the one of least misfit
-        Xs = obj.cols(obj.columns(ctx.setup, lambda p: ProfileInputs(
-            [EntryStep(UNIT_M, 0.0, ramp) for ramp in RAMP_LENGTHS_M])))
         spec = self.parameter("height_m")
-        scales, misfit = _scaled_columns(Xs, r, spec.low / UNIT_M, spec.high / UNIT_M)
-        k = int(np.argmin(misfit))
-        X, height, ramp = Xs[:, k], float(scales[k] * UNIT_M), RAMP_LENGTHS_M[k]
-        e = r - X * height / UNIT_M
-        cov = interval_covariance(obj, X[:, None] / UNIT_M, e)
-        setup = self.apply(ctx.setup, {"height_m": height, "ramp_m": ramp})
+
+        def scan(shapes):
+            """(column matrix, misfit, height [UNIT_M]) of a step of every (ramp, middle)
+            of ``shapes``: one multi-column run per passage."""
+            X = obj.cols(obj.columns(ctx.setup, lambda p: ProfileInputs(
+                [EntryStep(UNIT_M, x, ramp) for ramp, x in shapes])))
+            amp, J = _scaled_columns(X, r, spec.low / UNIT_M, spec.high / UNIT_M)
+            return X, J, amp
+
+        shapes = [(ramp, c * ramp) for ramp in RAMP_LENGTHS_M for c in RAMP_CENTRES]
+        X, J, amp = scan(shapes)
+        ramp0, x0 = shapes[int(np.argmin(J))]
+        shapes = [(ramp0 * f, x0 + c * ramp0) for f in RAMP_REFINE_FACTORS
+                  for c in RAMP_REFINE_CENTRES]        # holds (ramp0, x0): never worse
+        X, J, amp = scan(shapes)
+        k = int(np.argmin(J))
+        (ramp, x), height = shapes[k], float(amp[k] * UNIT_M)
+        e = r - X[:, k] * amp[k]
+        cov = interval_covariance(obj, X[:, k:k + 1] / UNIT_M, e)
+        setup = self.apply(ctx.setup, {"height_m": height, "ramp_m": ramp, "x_m": x})
         return CandidateFit(self.id, {"height_m": height}, setup, float(np.sqrt(e @ e)),
                             obj.simulations, intervals={"height_m": value_interval(
                                 spec, height, math.sqrt(max(cov[0, 0], 0.0)))},
-                            nuisance={"ramp_m": ramp},
-                            notes=f"ramp {ramp:g} m of {list(RAMP_LENGTHS_M)}")
+                            nuisance={"ramp_m": ramp, "x_m": x},
+                            notes=f"ramp {ramp:.3g} m with its middle at x = {x:+.3g} m "
+                                  f"(grid {list(RAMP_LENGTHS_M)} m, middles ±½ ramp, refined)")
 
 
 def _scaled_columns(X: np.ndarray, r: np.ndarray, low: float, high: float) -> tuple:
@@ -230,6 +251,17 @@ def _lengths(nuisance, key) -> dict:
     if isinstance(value, bool) or not isinstance(value, (int, float)) \
             or not math.isfinite(value) or not value > 0:
         raise EffectError(f"nuisance {key} = {value!r} must be a positive length [m]")
+    return {key: float(value)}
+
+
+def _position(nuisance, key) -> dict:
+    """The fitted position nuisance ``key`` [m] of a report's ``nuisance`` (absent: the
+    default)."""
+    if not nuisance or nuisance.get(key) is None:
+        return {}
+    value = nuisance[key]
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        raise EffectError(f"nuisance {key} = {value!r} must be a finite position [m]")
     return {key: float(value)}
 
 
