@@ -37,9 +37,9 @@ PROBES = {
     "damping": ("ratio", None),          # 20 % of the model's own ratio
 }
 ENTRY_STEP_RAMP_M = 0.3
-# the step is fitted as two steps starting this far either side of the span's end [m]:
-# their heights' sum is the step's, their balance moves it (a real joint is not at x = 0,
-# and a step's impact placed wrong is a delay to the timing fit)
+# the step is fitted as two steps whose ramps' middles lie this far either side of the
+# abutment joint [m]: their heights' sum is the step's, their balance moves it (a real
+# step is not centred on x = 0, and a step's impact placed wrong is a delay to the timing fit)
 ENTRY_STEP_STARTS_M = (-0.15, 0.15)
 
 
@@ -91,6 +91,9 @@ class EffectNuisances:
                 out.append(step_cols[effect_id])
                 continue
             params, step = self._probe(effect_id)
-            probed = simulate(CATALOGUE[effect_id].apply(self.setup, params), passage)
+            # a finite difference, not a claim about the span: the probe may step past the
+            # physical range when the model sits at its edge (a damping ratio found at 0.06)
+            probed = simulate(CATALOGUE[effect_id].apply(self.setup, params, check_range=False),
+                              passage)
             out.append((np.asarray(probed) - baseline) / step)
         return np.stack(out, axis=2)
