@@ -164,3 +164,19 @@ def test_old_field_cases_have_several_sensors_mixed_trains_and_pairs(tmp_path):
     assert [p.composition for p in camp.passages] == ["RSSR", "RSR"]
     answer = json.loads(folder.with_name(folder.name + ".answer.json").read_text())
     assert [e["effect"] for e in answer["effects"]] == ["entry_step", "payload"]
+
+
+def test_only_selects_cases_of_the_draw_and_refuses_others(tmp_path):
+    """``blind --only``: names must be cases of the --cases/--seed draw, on the independent
+    field; the refusal comes before any campaign is written."""
+    from master.diagnosis.blind import blind_fields
+    from master.diagnosis.commands import _case_names
+    assert _case_names(None) is None
+    assert _case_names("field04, field06") == ("field04", "field06")
+    with pytest.raises(ValueError, match="names no case"):
+        _case_names(" , ")
+    with pytest.raises(ValueError, match="no case field99 in --cases 14 --seed 1"):
+        blind_fields("independent", 14, 1, tmp_path, only=("field04", "field99"))
+    with pytest.raises(ValueError, match="not of --field old"):
+        blind_fields("old", 14, 1, tmp_path, only=("field04",))
+    assert not any(tmp_path.iterdir())

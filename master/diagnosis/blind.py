@@ -691,15 +691,28 @@ def blind_independent(n_cases: int, seed: int, work: Path, scheduler: str | None
 
 
 def blind_fields(field: str, n_cases: int, seed: int, work: Path, scheduler: str | None = None,
-                 workers: int = 2, use_subprocess: bool = False, reuse_reports: bool = False
-                 ) -> tuple:
+                 workers: int = 2, use_subprocess: bool = False, reuse_reports: bool = False,
+                 only: tuple | None = None) -> tuple:
     """``--field old|independent|both``: (results by field, summaries by field, the tables).
 
     The old field runs in ``work`` (``--field old``, as before) or ``work/old``
-    (``both``); the independent one in ``work/independent``.
+    (``both``); the independent one in ``work/independent``.  ``only``: names of the
+    independent field's cases to run (a subset of the draw; not for the old field).
     """
     if field not in FIELDS:
         raise ValueError(f"--field {field!r} is unknown (known: {', '.join(FIELDS)})")
+    cases = None
+    if only is not None:
+        from .field.cases import draw_field_cases
+        if field != "independent":
+            raise ValueError(f"--only selects cases of the independent field, not of --field "
+                             f"{field}")
+        drawn = draw_field_cases(n_cases, seed)
+        unknown = [n for n in only if n not in {c.name for c in drawn}]
+        if unknown:
+            raise ValueError(f"--only: no case {', '.join(unknown)} in --cases {n_cases} --seed "
+                             f"{seed} (its cases: {', '.join(c.name for c in drawn)})")
+        cases = [c for c in drawn if c.name in only]
     results, summaries, tables = {}, {}, []
     if field in ("old", "both"):
         r, s, t = blind(n_cases, seed, work / "old" if field == "both" else work, scheduler,
@@ -709,9 +722,10 @@ def blind_fields(field: str, n_cases: int, seed: int, work: Path, scheduler: str
     if field in ("independent", "both"):
         r, s, t = blind_independent(
             n_cases, seed, work / "independent", scheduler, workers, use_subprocess,
-            reuse_reports=reuse_reports,
+            cases=cases, reuse_reports=reuse_reports,
             command=f"python -m master blind --field {field} --cases {n_cases} --seed {seed}"
-                    + (" --reuse-reports" if reuse_reports else ""))
+                    + (" --reuse-reports" if reuse_reports else "")
+                    + (f" --only {','.join(only)} (a subset of the draw)" if only else ""))
         results["independent"], summaries["independent"] = r, s
         tables.append("== independent field (master.diagnosis.field) ==\n" + t)
     return results, summaries, "\n\n".join(tables)

@@ -186,9 +186,20 @@ def blind_main(args) -> int:
     results, summary, table = blind_fields(getattr(args, "field", "old"), args.cases, args.seed,
                                            Path(args.output), scheduler=args.scheduler,
                                            workers=args.workers, use_subprocess=args.subprocess,
-                                           reuse_reports=getattr(args, "reuse_reports", False))
+                                           reuse_reports=getattr(args, "reuse_reports", False),
+                                           only=_case_names(getattr(args, "only", None)))
     print(table)
     return 0
+
+
+def _case_names(text: str | None) -> tuple[str, ...] | None:
+    """``--only field04,field06`` as a tuple of case names (None: every case)."""
+    if text is None:
+        return None
+    names = tuple(n.strip() for n in text.split(",") if n.strip())
+    if not names:
+        raise ValueError(f"--only {text!r} names no case (e.g. --only field04,field06)")
+    return names
 
 
 def add_diagnosis_parsers(subparsers) -> None:
@@ -305,4 +316,7 @@ def add_diagnosis_parsers(subparsers) -> None:
     bl.add_argument("--reuse-reports", action="store_true",
                     help="independent field: score a case's existing report.json (written after "
                          "its campaign) instead of diagnosing it again")
+    bl.add_argument("--only", default=None, metavar="NAMES",
+                    help="independent field: score only these cases of the --cases/--seed draw "
+                         "(comma-separated names, e.g. field04,field06); the table says so")
     bl.set_defaults(execute=blind_main)

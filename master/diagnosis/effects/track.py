@@ -223,7 +223,7 @@ class EntryStepEffect(RailProfileEffect):
                   for c in RAMP_REFINE_CENTRES]        # holds (ramp0, x0): never worse
         X, J, amp = scan(shapes)
         k = int(np.argmin(J))
-        (ramp, x), height = shapes[k], float(amp[k] * UNIT_M)
+        (ramp, x), height = (float(v) for v in shapes[k]), float(amp[k] * UNIT_M)
         e = r - X[:, k] * amp[k]
         cov = interval_covariance(obj, X[:, k:k + 1] / UNIT_M, e)
         setup = self.apply(ctx.setup, {"height_m": height, "ramp_m": ramp, "x_m": x})
