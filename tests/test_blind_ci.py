@@ -44,17 +44,18 @@ def _synth(work, name):
     return name
 
 
-# The verdict set is opt-in: one diagnosis of it takes 5-20 minutes on 2 cores, so the six
+# The verdict set is opt-in: one diagnosis of it takes 5-40 minutes on 2 cores, so the six
 # would take the suite past its time budget, and its verdicts were last measured with the
 # stiffness-proportional damping law (three 'unexplained': step, none, pair). The diagnosing
-# model now damps by Rayleigh over the band and calibrates the measurement timing (README
-# "Where it stands", 2026-12-22): on the blind run's own none case the verdict is now 'none',
-# a pair still ends 'unexplained'; this set has not been re-run since.
+# model now damps by Rayleigh over the band, calibrates the measurement timing and (since
+# 2026-12-25) names a pair that removes 60 % of the excess together (README "Where it
+# stands": on `blind --field independent`'s own cases a none case is 'none', its entry step +
+# payload and damping + entry step pairs are named); this set has not been re-run since.
 BLIND_SET = os.environ.get("VBI_BLIND_SET") == "1"
 blind_set = pytest.mark.skipif(
     not BLIND_SET, reason="the independent-field verdict set runs with VBI_BLIND_SET=1: too "
-    "slow for the suite (5-20 min per diagnosis on 2 cores) and not re-measured since the "
-    "band damping and timing calibration; a pair case is known to end 'unexplained' (issue 14)")
+    "slow for the suite (5-40 min per diagnosis on 2 cores) and not re-measured since the "
+    "band damping, the timing calibration and the pair rule of 2026-12-25 (issue 14)")
 
 
 @pytest.fixture(scope="module")
@@ -180,3 +181,46 @@ def test_only_selects_cases_of_the_draw_and_refuses_others(tmp_path):
     with pytest.raises(ValueError, match="not of --field old"):
         blind_fields("old", 14, 1, tmp_path, only=("field04",))
     assert not any(tmp_path.iterdir())
+
+
+@pytest.mark.parametrize("second_pass_applied", [True, False])
+def test_the_oracle_is_timed_as_the_report_was(monkeypatch, second_pass_applied):
+    """Where the report's timing was calibrated again on top of the effects found, the
+    oracle's records are retimed on top of the true effects (else the diagnosis is credited
+    with its better timing); where it was not, the first pass's records are the oracle's."""
+    import master.diagnosis.blind as blind
+    from test_diagnosis_channels import _setup
+    base, _ = _setup("KO30", "R")
+    retimed_on = []
+
+    class Ctx:
+        def __init__(self, records):
+            self.records, self.setup, self.untimed = records, base, ["as measured"]
+
+        def held(self):
+            return self.records
+
+        def retimed(self, setup, ids):
+            retimed_on.append((setup.effects, ids))
+            return Ctx(["retimed"]), {}
+
+    monkeypatch.setattr(blind, "read_campaign", lambda folder: None)
+    monkeypatch.setattr(blind, "prepare_context", lambda *a, **k: Ctx(["first pass"]))
+    monkeypatch.setattr(blind, "simulate", lambda setup, p: (bool(setup.effects), p))
+    # gap of (records, with the effect?): the retimed records fit better, with and without
+    gaps = {("first pass", False): 0.25, ("first pass", True): 0.175,
+            ("retimed", False): 0.20, ("retimed", True): 0.06}
+    monkeypatch.setattr(blind, "gap_of", lambda held, preds: gaps[(preds[0][1], preds[0][0])])
+    answer = {"effects": [{"effect": "entry_step", "parameters": {"height_m": 0.0065},
+                           "in_catalogue": True}],
+              "hidden": {"effects": [{"effect": "entry_step", "ramp_m": 0.24, "start_m": -0.16}]}}
+    report = {"model": {"time_step_s": 0.001, "measurement_timing": {
+        "applied": True, "second_pass": {"applied": second_pass_applied}}}}
+    shrink = blind.oracle_shrink_field(Path("x"), answer, "tmo", report)
+    if second_pass_applied:
+        assert retimed_on == [((("entry_step", {"height_m": 0.0065, "ramp_m": 0.24,
+                                                 "x_m": pytest.approx(-0.04)}),),
+                               ["entry_step"])]
+        assert shrink == pytest.approx(1 - 0.06 / 0.20)
+    else:
+        assert retimed_on == [] and shrink == pytest.approx(1 - 0.175 / 0.25)

@@ -464,13 +464,20 @@ def _model_parameters(effect_id: str, params: dict, hidden: dict, answer: dict, 
 def oracle_shrink_field(folder: Path, answer: dict, baseline_model: str, report: dict
                         ) -> float | None:
     """Held-out shrink of the true catalogue effects added to the diagnosis's own model
-    (None without a catalogue effect), at the report's model step where it says one."""
+    (None without a catalogue effect), at the report's model step where it says one.
+
+    Where the report's measurement timing was calibrated a second time, on top of the
+    effects found (METHOD.md §1), the oracle's records are too, on top of the true
+    effects: otherwise the diagnosis is credited, against the oracle, with what its
+    better timing gained (independent field, an entry step: baseline gap 0.248 with the
+    first pass, 0.208 with the second)."""
     from dataclasses import replace
     inside = [e for e in answer["effects"] if e["in_catalogue"]]
     if not inside:
         return None
     campaign = read_campaign(folder)
-    step = (report.get("model") or {}).get("time_step_s") or report.get("model_step_s")
+    model = report.get("model") or {}
+    step = model.get("time_step_s") or report.get("model_step_s")
     ctx = prepare_context(campaign, baseline_model, **({"converge": False} if step else {}))
     if step:
         ctx.setup = replace(ctx.setup, time_step_s=float(step))
@@ -479,6 +486,11 @@ def oracle_shrink_field(folder: Path, answer: dict, baseline_model: str, report:
         effect = CATALOGUE[e["effect"]]
         params = _model_parameters(e["effect"], e["parameters"], answer["hidden"], answer, setup)
         setup = effect.apply(setup, effect.in_linear_model(params), check_range=False)
+    second = ((model.get("measurement_timing") or {}).get("second_pass") or {})
+    if second.get("applied") and ctx.untimed:
+        again, _ = ctx.retimed(setup, [e["effect"] for e in inside])
+        if again is not None:
+            ctx = again
     held = ctx.held()
     before = gap_of(held, [simulate(ctx.setup, p) for p in held])
     after = gap_of(held, [simulate(setup, p) for p in held])

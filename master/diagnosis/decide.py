@@ -53,9 +53,9 @@ EXPLAINED_MIN, and the pair is accepted when together the two remove at least
 PAIR_EXPLAINED_MIN of the excess (the same bar as one effect's: on the
 independent field even the true pair, with the field's own step shape and
 place, removes only 72 % of an entry step + payload campaign's excess; the
-rest is model form the catalogue does not hold).  A step that finds no qualifying candidate ends the search:
-what is left is ``unexplained`` (rule 2's margin) or at the floor
-(``none``).  Each effect k found gets its *share* of the baseline's excess
+rest is model form the catalogue does not hold).  A step that finds no
+qualifying candidate ends the search: what is left is ``unexplained`` (rule
+2's margin) or at the floor (``none``).  Each effect k found gets its *share* of the baseline's excess
 that it removes,
 
     share_k = (max(g²_{k−1}, f²) − max(g²_k, f²)) / (g²_0 − f²),
