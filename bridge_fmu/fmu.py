@@ -341,13 +341,8 @@ def rail_profile(p: dict, span_m: float) -> RailProfile:
     """
     parts: list[RailProfile] = []
     if p["entry_step_height_m"] != 0.0:
-        x, ramp = p["entry_step_x_m"], p["entry_step_ramp_m"]
-        if not math.isfinite(x):
-            raise BridgeParameterError("entry_step_x_m", x, "must be finite")
-        if not (math.isfinite(ramp) and ramp > 0):
-            raise BridgeParameterError("entry_step_ramp_m", ramp,
-                                       "must be a positive finite length")
-        parts.append(EntryStep(p["entry_step_height_m"], x, ramp))
+        parts.append(EntryStep(p["entry_step_height_m"], _finite(p, "entry_step_x_m"),
+                               _positive(p, "entry_step_ramp_m")))
     if p["rail_joint_depth_m"] != 0.0:
         x = p["rail_joint_x_m"]
         if not 0.0 <= x <= span_m:
@@ -367,14 +362,24 @@ def rail_profile(p: dict, span_m: float) -> RailProfile:
         if bad is not None:
             raise BridgeParameterError(f"track_profile_coefficient[{bad}]",
                                        coefficients[bad - 1], "must be finite")
-        x0, spacing = p["track_profile_x0_m"], p["track_profile_spacing_m"]
-        if not math.isfinite(x0):
-            raise BridgeParameterError("track_profile_x0_m", x0, "must be finite")
-        if not (math.isfinite(spacing) and spacing > 0):
-            raise BridgeParameterError("track_profile_spacing_m", spacing,
-                                       "must be a positive finite number")
-        parts.append(BSplineProfile(x0, spacing, coefficients))
+        parts.append(BSplineProfile(_finite(p, "track_profile_x0_m"),
+                                    _positive(p, "track_profile_spacing_m"), coefficients))
     return CompositeProfile(parts) if parts else FlatProfile()
+
+
+def _finite(p: dict, name: str) -> float:
+    """Parameter ``name`` of ``p``, or BridgeParameterError where it is not finite."""
+    if not math.isfinite(p[name]):
+        raise BridgeParameterError(name, p[name], "must be finite")
+    return p[name]
+
+
+def _positive(p: dict, name: str) -> float:
+    """Parameter ``name`` of ``p``, or BridgeParameterError where it is not a positive
+    finite number."""
+    if not (math.isfinite(p[name]) and p[name] > 0):
+        raise BridgeParameterError(name, p[name], "must be a positive finite number")
+    return p[name]
 
 
 def _check_inputs(table, group: str, values: np.ndarray) -> None:
