@@ -241,3 +241,24 @@ def test_the_best_candidate_of_an_unexplained_search_re_times_the_records(case):
     assert retimed.timing["first_pass_verdict"] == "unexplained (best candidate: bridge_stiffness)"
     got = np.array([retimed.timing["delays_s"][f"{s}.{q}"] for s, q in CHANNELS])
     assert np.max(np.abs(got - DELAYS_S)) < 1e-3, got
+
+
+def test_a_second_pass_that_fails_leaves_the_first_standing(case, monkeypatch):
+    """An error inside the second calibration does not stop the diagnosis: the first
+    pass's timing stands and the report says the second failed, and why."""
+    from dataclasses import replace
+    from master.diagnosis import context
+    from master.diagnosis.model_setup import EffectError
+    base, truth, ctx = case
+    mine = replace(ctx)                     # _second_timing_pass records on ctx.timing
+
+    def fails(self, setup, on_top_of):
+        raise EffectError("effect damping parameter ratio = 0.072 lies outside its range")
+
+    monkeypatch.setattr(context.DiagnosisContext, "retimed", fails)
+    assert _second(mine, FACTOR) is None
+    second = mine.timing["second_pass"]
+    assert second["failed"] and not second["applied"]
+    assert second["fitted_on_top_of"] == ["bridge_stiffness"]
+    assert "EffectError" in second["reason"] and "0.072" in second["reason"]
+    assert mine.timing["pass"] == 1 and "second_pass" not in ctx.timing

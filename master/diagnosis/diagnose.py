@@ -262,7 +262,18 @@ def _second_timing_pass(ctx, ex, effects, decision, found=None, first_verdict=No
     first_verdict = decision["verdict"] if first_verdict is None else first_verdict
     names = [c["effect"] for c in found]
     setup = _ModelSearch(ctx, ex, effects).setup_of(found)
-    retimed, report = ctx.retimed(setup, names)
+    try:
+        retimed, report = ctx.retimed(setup, names)
+    except (VbiError, ValueError, ArithmeticError) as exc:
+        # a refinement that fails leaves the first pass's timing and search standing (one
+        # probe out of range once stopped a 35-minute diagnosis with no report); the
+        # report says it failed and why
+        log.warning("campaign %s: second timing pass on top of %s failed: %s", ctx.campaign,
+                    " + ".join(names), exc)
+        ctx.timing = {**ctx.timing, "second_pass": {
+            "applied": False, "pass": 2, "failed": True, "fitted_on_top_of": names,
+            "reason": f"failed, the first pass stands: {type(exc).__name__}: {exc}"}}
+        return None
     if retimed is not None and ctx.timing.get("applied"):
         sims = ex.map(_prediction_task, [(setup, i) for i in range(len(ctx.passages))],
                       shared=ctx)
