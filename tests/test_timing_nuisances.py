@@ -27,11 +27,25 @@ def test_columns_at_the_edge_of_a_range_are_finite_differences(edge):
     cols = nuisances.columns(passage, baseline)
     assert cols.shape == baseline.shape + (len(nuisances.names),)
     assert np.all(np.isfinite(cols))
+    # each column is the change per unit of its parameter: against a central difference of
+    # half the probe's step about the model (the responses are smooth in these parameters)
+    own = {"damping": model.bridge.damping_ratio, "bridge_stiffness": 1.0, "payload": 0.0}
     for k, name in enumerate(nuisances.names):
-        if name not in PROBES:
+        if name not in own:
             continue
-        params, step = nuisances._probe(name)
-        probed = simulate(CATALOGUE[name].apply(model, params, check_range=False), passage)
-        np.testing.assert_allclose(cols[:, :, k], (probed - baseline) / step, rtol=0, atol=1e-12 *
-                                   np.max(np.abs(probed - baseline)) / abs(step))
-        assert np.max(np.abs(cols[:, :, k])) > 0, name          # each effect is felt
+        key = PROBES[name][0]
+        h = 0.1 * own[name] if name == "damping" else 0.5 * (PROBES[name][1])
+        if name == "payload":      # a lighter car than the model's is no physical train
+            lo, hi = own[name], own[name] + 2 * h
+        else:
+            lo, hi = own[name] - h, own[name] + h
+        up, down = (simulate(CATALOGUE[name].apply(model, {key: v}, check_range=False), passage)
+                    for v in (hi, lo))
+        expected = ((up - down) / (hi - lo)).ravel()
+        col = cols[:, :, k].ravel()
+        # the same direction and the same scale per unit (a probe step or sign wrong, a
+        # column per percent instead of per unit, would be off by far more); the 1 % probe
+        # of a 10 s record is not linear to better than ~20 % in its acceleration's phase
+        corr = col @ expected / (np.linalg.norm(col) * np.linalg.norm(expected))
+        scale = col @ expected / (expected @ expected)
+        assert corr > 0.95 and 0.8 < scale < 1.25, (name, corr, scale)

@@ -209,12 +209,9 @@ class EntryStepEffect(RailProfileEffect):
         spec = self.parameter("height_m")
 
         def scan(shapes):
-            """(column matrix, misfit, height [UNIT_M]) of a step of every (ramp, middle)
-            of ``shapes``: one multi-column run per passage."""
-            X = obj.cols(obj.columns(ctx.setup, lambda p: ProfileInputs(
-                [EntryStep(UNIT_M, x, ramp) for ramp, x in shapes])))
-            amp, J = _scaled_columns(X, r, spec.low / UNIT_M, spec.high / UNIT_M)
-            return X, J, amp
+            """(columns, misfit, height [UNIT_M]) of a step of every (ramp, middle)."""
+            return _unit_part_scan(obj, ctx.setup, r, spec,
+                                   [EntryStep(UNIT_M, x, ramp) for ramp, x in shapes])
 
         shapes = [(ramp, c * ramp) for ramp in RAMP_LENGTHS_M for c in RAMP_CENTRES]
         X, J, amp = scan(shapes)
@@ -233,6 +230,16 @@ class EntryStepEffect(RailProfileEffect):
                             nuisance={"ramp_m": ramp, "x_m": x},
                             notes=f"ramp {ramp:.3g} m with its middle at x = {x:+.3g} m "
                                   f"(grid {list(RAMP_LENGTHS_M)} m, middles ±½ ramp, refined)")
+
+
+def _unit_part_scan(obj, setup, r: np.ndarray, spec, parts: list) -> tuple:
+    """(X, J, a): the response columns X (m, K) of rail profile ``parts`` of unit amplitude
+    (:data:`UNIT_M`; one multi-column run per passage of ``obj``), each one's misfit J_k
+    on the residual ``r`` and its least-squares amplitude a_k [UNIT_M] within ``spec``'s
+    range (:func:`_scaled_columns`)."""
+    X = obj.cols(obj.columns(setup, lambda p: ProfileInputs(parts)))
+    amp, J = _scaled_columns(X, r, spec.low / UNIT_M, spec.high / UNIT_M)
+    return X, J, amp
 
 
 def _scaled_columns(X: np.ndarray, r: np.ndarray, low: float, high: float) -> tuple:
@@ -326,9 +333,8 @@ class RailJointEffect(RailProfileEffect):
             (``lengths`` scalar or per position): one multi-column run per passage."""
             positions = np.clip(np.asarray(positions, dtype=float), lo, hi)
             lengths = np.broadcast_to(np.asarray(lengths, dtype=float), positions.shape)
-            X = obj.cols(obj.columns(ctx.setup, lambda p: ProfileInputs(
-                [RailJoint(x, UNIT_M, length) for x, length in zip(positions, lengths)])))
-            amp, J = _scaled_columns(X, r, spec.low / UNIT_M, spec.high / UNIT_M)
+            _, J, amp = _unit_part_scan(obj, ctx.setup, r, spec, [
+                RailJoint(x, UNIT_M, length) for x, length in zip(positions, lengths)])
             return positions, J, amp
 
         pos, J, amp = scan(_scan_positions(starts, lo, hi), JOINT_LENGTH_M)
