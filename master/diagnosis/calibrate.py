@@ -34,8 +34,11 @@ described there); this module holds what they share:
   :func:`group_jackknife_covariance` — the delete-one-segment (passage ×
   channel) jackknife of the linearised fit, which grows where passages or
   sensors disagree about the parameter (model error that differs between
-  them); :func:`interval_covariance` takes, per parameter, the larger of
-  the two (the jackknife scaled by Student's t) and is what the fits use.
+  them); :func:`gain_covariance` — what the channels' gain uncertainty
+  (:data:`GAIN_UNCERTAINTY`, common to a channel's passages, so no average over
+  passages shrinks it) does to the fitted values; :func:`interval_covariance`
+  takes, per parameter, the larger of the first two (the jackknife scaled by
+  Student's t), adds the third, and is what the fits use.
 """
 from __future__ import annotations
 
@@ -57,6 +60,10 @@ INTERVAL_Z = 1.6449            # two-sided 90 % of a normal distribution
 SPECTRUM_SMOOTHING_HZ = 0.5    # half-width of the residual periodogram's moving average
 JACKKNIFE_MAX_LEVERAGE = 0.9   # a group holding more of a parameter's information is not checked
 JACKKNIFE_MIN_LEVERAGE = 0.01  # a group holding less of every parameter's is not a group
+# Relative standard uncertainty of a sensor channel's sensitivity (gain): a transducer
+# calibrated against a reference is known to about 1 % (k = 1) in the band of a span's
+# first modes; its cable, conditioning and logger add their own tolerance.
+GAIN_UNCERTAINTY = 0.01
 
 
 class NotApplicable(Exception):
@@ -380,12 +387,15 @@ def interval_covariance(obj: Objective, jacobian: np.ndarray, residual: np.ndarr
     group jackknife's (:func:`group_jackknife_covariance`: disagreement between
     passages and channels), the latter scaled by (t/z)² with t Student's 95 % quantile
     at G − 1 degrees of freedom (G groups estimate it); the sandwich's correlations are
-    kept (its rows and columns are scaled).
+    kept (its rows and columns are scaled).  The gain uncertainty's covariance
+    (:func:`gain_covariance`) is added: an error common to all of a channel's passages,
+    which neither of the two sees.
     """
+    gains = gain_covariance(obj, jacobian, residual, ridge)
     cov = sandwich_covariance(obj, jacobian, residual, ridge)
     jack, G = group_jackknife_covariance(obj, jacobian, residual, ridge)
     if G == 0:
-        return cov
+        return cov + gains
     t = float(student_t.ppf(0.95, G - 1))
     want = np.diag(jack) * (t / INTERVAL_Z) ** 2
     have = np.diag(cov)
@@ -395,7 +405,42 @@ def interval_covariance(obj: Objective, jacobian: np.ndarray, residual: np.ndarr
     out = cov * scale[:, None] * scale[None, :]
     idx = np.flatnonzero(~pos)
     out[idx, idx] = want[idx]
-    return out
+    return out + gains
+
+
+def gain_covariance(obj: Objective, jacobian: np.ndarray, residual: np.ndarray,
+                    ridge: np.ndarray | None = None,
+                    uncertainty: float = GAIN_UNCERTAINTY) -> np.ndarray:
+    """Covariance (P, P) of the fitted parameters from each channel's gain uncertainty.
+
+    A channel (one sensor's displacement or acceleration) whose gain is 1 + ε_c
+    scales its records in every passage alike: to first order the residual moves by
+    ε_c·ŷ_c (ŷ the weighted prediction at the optimum, = measured − ``residual``, on
+    that channel's rows of every passage) and the fit by A⁻¹·Jᵀ·ε_c·ŷ_c, A = JᵀJ
+    (+ ``ridge``), ``jacobian`` J (m, P) the derivative of the weighted prediction.
+    With independent ε_c of standard deviation ``uncertainty``:
+    Cov = uncertainty²·Σ_c d_c·d_cᵀ, d_c = A⁻¹·Jᵀ·ŷ_c.  A damping ratio fitted to
+    resonant amplitudes or a payload fitted to a static deflection moves almost one
+    for one with such a gain; a rail joint's place does not.
+    """
+    J = np.asarray(jacobian, dtype=float)
+    P = J.shape[1]
+    if uncertainty == 0.0:
+        return np.zeros((P, P))
+    if not (math.isfinite(uncertainty) and uncertainty > 0.0):
+        raise ValueError(f"gain uncertainty {uncertainty!r} must be a finite number >= 0")
+    predicted = obj.measured() - np.asarray(residual, dtype=float)
+    A = J.T @ J + (0.0 if ridge is None else ridge)
+    by_channel: dict = {}
+    for p, c, sl in obj.segments():
+        by_channel.setdefault(p.channels[c], []).append(sl)
+    Ainv = np.linalg.pinv(A)
+    out = np.zeros((P, P))
+    for slices in by_channel.values():
+        b = sum(J[sl].T @ predicted[sl] for sl in slices)
+        d = Ainv @ b
+        out += np.outer(d, d)
+    return uncertainty ** 2 * out
 
 
 def unit_interval(spec, s: float, sigma_s: float) -> tuple[float, float]:

@@ -15,8 +15,8 @@ from dataclasses import replace
 import numpy as np
 
 from ..calibrate import (CandidateFit, NotApplicable, Objective, fit_scalar, interval_covariance,
-                         value_interval)
-from .base import Effect, FactorEffect, ParameterRange
+                         unit_interval, value_interval)
+from .base import Effect, EffectError, FactorEffect, ParameterRange
 
 # The rigid supports' "stiffness" the support fit starts from [N/m] (the range's top).
 RIGID_START_N_PER_M = 1e11
@@ -59,7 +59,18 @@ def model_support_stiffness(bridge) -> float:
 
 
 class DampingEffect(Effect):
-    """The first-mode damping ratio ξ1 of the span is ``ratio``."""
+    """The first-mode damping ratio ξ1 of the span is ``ratio``.
+
+    The diagnosing model's damping is Rayleigh's with ξ1 at f1 and again at an upper
+    frequency (the band limit: :func:`master.diagnosis.models.band_damping`).  A real
+    span's higher modes are damped at ratios of their own, so where the model has such
+    a law the upper frequency is a nuisance (``upper_hz``): ξ1 is fitted with it at
+    :data:`UPPER_ANCHOR_FACTORS` × the model's (the second and third only towards the
+    better of the first two), the least misfit is kept, and the ratio's interval is
+    that of the two-parameter fit (ξ1, log upper_hz) linearised at the optimum, so the
+    trade between the two widens it.  A span with stiffness-proportional damping has
+    one parameter.
+    """
 
     id = "damping"
     meaning = "bridge damping differs from the model's"
@@ -70,8 +81,71 @@ class DampingEffect(Effect):
         return replace(setup, bridge=setup.bridge.with_overrides(
             damping_ratio=self.number(params, "ratio", check_range)))
 
+    def calibrated_setup(self, setup, parameters, nuisance):
+        upper = (nuisance or {}).get("upper_hz")
+        if upper is not None:
+            if not (isinstance(upper, (int, float)) and math.isfinite(upper) and upper > 0):
+                raise EffectError(f"nuisance upper_hz = {upper!r} must be a positive "
+                                  "frequency [Hz]")
+            setup = with_upper_damping_hz(setup, float(upper))
+        return self.apply(setup, parameters)
+
     def fit(self, ctx) -> CandidateFit:
-        return fit_scalar(ctx, self, ctx.setup.bridge.damping_ratio)
+        bridge = ctx.setup.bridge
+        if bridge.rayleigh_hz is None:
+            return fit_scalar(ctx, self, bridge.damping_ratio)
+        model_upper = bridge.rayleigh_hz[1]
+
+        def at(factor):
+            sub = replace(ctx, setup=with_upper_damping_hz(ctx.setup, factor * model_upper))
+            return fit_scalar(sub, self, bridge.damping_ratio)
+
+        first, up = UPPER_ANCHOR_FACTORS[:2]
+        fits = {first: at(first), up: at(up)}
+        further = (UPPER_ANCHOR_FACTORS[2] if fits[up].calibration_gap < fits[first].calibration_gap
+                   else UPPER_ANCHOR_FACTORS[3])
+        fits[further] = at(further)
+        best = min(fits, key=lambda k: fits[k].calibration_gap)
+        fit = fits[best]
+        upper = best * model_upper
+        intervals = self._anchor_intervals(ctx, fit, upper)
+        return CandidateFit(self.id, fit.parameters, fit.setup, fit.calibration_gap,
+                            sum(f.simulations for f in fits.values()) + 3 * len(ctx.calibration),
+                            nuisance={"upper_hz": float(upper)}, intervals=intervals,
+                            notes=f"upper Rayleigh frequency {upper:.3g} Hz (model "
+                                  f"{model_upper:.3g} Hz; tried "
+                                  + ", ".join(f"{k * model_upper:.3g}" for k in sorted(fits))
+                                  + " Hz)")
+
+    def _anchor_intervals(self, ctx, fit, upper_hz) -> dict:
+        """The ratio's 90 % interval from the fit (unit ratio, log upper_hz) at the optimum."""
+        spec = self.parameters[0]
+        obj = Objective(ctx, ctx.calibration)
+        s = spec.to_unit(fit.parameters["ratio"])
+        ds = UNIT_PROBE if s + UNIT_PROBE <= 1.0 else -UNIT_PROBE
+        e = obj.residual(fit.setup)
+        e_s = obj.residual(self.apply(fit.setup, {"ratio": spec.from_unit(s + ds)}))
+        e_a = obj.residual(with_upper_damping_hz(fit.setup, upper_hz * ANCHOR_PROBE))
+        J = -np.column_stack([(e_s - e) / ds, (e_a - e) / math.log(ANCHOR_PROBE)])
+        cov = interval_covariance(obj, J, e)
+        return {"ratio": unit_interval(spec, s, math.sqrt(max(cov[0, 0], 0.0)))}
+
+
+# The damping law's upper Rayleigh frequency, × the model's, in the order tried: the
+# model's, one above it, then one further above or one below (towards the better).
+UPPER_ANCHOR_FACTORS = (1.0, 1.25, 1.6, 0.75)
+ANCHOR_PROBE = 1.1          # factor on upper_hz of the interval's derivative
+UNIT_PROBE = 0.01           # step on the ratio's unit scale of the interval's derivative
+
+
+def with_upper_damping_hz(setup, upper_hz: float):
+    """``setup`` with the Rayleigh damping law's upper frequency at ``upper_hz`` [Hz] (ξ1 and
+    f1 as they are)."""
+    f1 = setup.bridge.rayleigh_hz[0]
+    if not upper_hz > f1:
+        raise EffectError(f"upper Rayleigh frequency {upper_hz!r} Hz must be above f1 = "
+                          f"{f1:.4g} Hz")
+    return replace(setup, bridge=setup.bridge.with_overrides(rayleigh_hz=(f1, float(upper_hz))))
 
 
 class BridgeStiffnessEffect(FactorEffect):
