@@ -404,3 +404,28 @@ def test_the_shrink_interval_holds_the_shrink_and_the_figure_is_written(two_effe
     assert (out / "intervals.png").stat().st_size > 10_000
     md = (out / "report.md").read_text()
     assert "Effects found" in md and "90 % interval" in md
+
+
+@pytest.mark.parametrize("refit_scale, kept", [(1.01, True), (1.3, False)])
+def test_a_refit_at_the_floor_is_kept_though_a_little_worse_on_held_out(tmp_path, filtered,
+                                                                       refit_scale, kept):
+    """Payload exactly fitted first, entry step on top: the payload's refit on top of the step
+    leaves the held-out gap at the floor though a little above the first fit's, and is kept
+    (the held-out passages cannot tell them apart; the refit calibrates the model with both);
+    a refit that lifts the gap above the floor is not."""
+    ctx = _campaign(tmp_path / "floor", {"payload": 1.0, "entry_step": 1.0}, seed=4)
+    out, _, _, bd = _select(ctx, filtered, {"payload": 1.0, "damping": 1.0},
+                            offered=("entry_step", "damping"),
+                            fitted={"entry_step": 1.0}, refits=True,
+                            schedule={"payload": [refit_scale]})
+    assert [v["effect"] for v in out["verdicts"]] == ["payload", "entry_step"]
+    record = [r for r in out["refits"] if r["effect"] == "payload"][0]
+    assert record["parameters"]["scale"] == refit_scale and record["kept"] is kept
+    exact = gap_of(ctx.held(), [filtered["payload"][i] + filtered["entry_step"][i]
+                                for i in ctx.holdout])
+    assert record["holdout_after"] > exact          # the refit is worse on held-out
+    assert (record["holdout_after"] ** 2 <= 1.25 * bd.floor ** 2) is kept
+    payload = out["verdicts"][0]
+    assert payload["refined"] is kept
+    assert payload["candidate"]["parameters"]["scale"] == (refit_scale if kept else 1.0)
+    _check_shares(out)

@@ -44,7 +44,7 @@ fitted again *on top of* the effects found (:class:`Search`) and the same
 step decides on held-out passages, from the enriched model's predictions.
 The most promising candidates of a step are also scored with the earlier
 effects fitted again on top of them (kept where that lowers the held-out
-gap), and a later effect that no longer improves the final model
+gap or leaves it at the floor), and a later effect that no longer improves the final model
 significantly, or removes less than SHARE_MIN of the baseline's excess in it,
 is dropped.  When no single effect qualifies, the best
 significant one (explaining at least PART_MIN) may start the search: a second
@@ -293,11 +293,16 @@ class Search(ABC):
         """Held-out predictions of the model with the effects ``found`` (as calibrated)."""
 
 
-def _sweep(held, signal, search, cands: list, g: float, indices):
+def _sweep(held, signal, search, cands: list, g: float, indices, floor_gap2: float = 0.0):
     """Fit ``cands[k]`` again on top of the others for k in ``indices`` (in turn); a refit is
-    kept when it lowers the held-out gap ``g`` of the model with all of them.  Returns
-    (per candidate the kept refit or None, the predictions and gap of the last kept state
-    (None, ``g`` if none), records of every refit tried)."""
+    kept when it lowers the held-out gap ``g`` of the model with all of them, or when its
+    gap² is at the floor (≤ ``floor_gap2``: the floor's gap² with the none margin): there
+    the held-out passages cannot tell the two calibrations apart, and the refit is the one
+    of the model with every effect found (field14 of the independent field: damping
+    0.0271 fitted before the entry step was found, 0.0281 on top of it, true 0.0297; held-out
+    gaps 0.0721 and 0.0730 at a floor of 0.069).  Returns (per candidate the kept refit or
+    None, the predictions and gap of the last kept state (None, ``g`` if none), records of
+    every refit tried)."""
     cands = list(cands)
     news = [None] * len(cands)
     preds, records = None, []
@@ -306,11 +311,12 @@ def _sweep(held, signal, search, cands: list, g: float, indices):
         if new is None or new.get("status") != "ok" or new.get("holdout_predictions") is None:
             continue
         g_new = gap_of(held, new["holdout_predictions"], signal)
+        keep = g_new < g or g_new ** 2 <= floor_gap2
         records.append({"effect": cands[k]["effect"],
                         "on_top_of": [c["effect"] for j, c in enumerate(cands) if j != k],
                         "parameters": new.get("parameters", {}), "holdout_after": g_new,
-                        "kept": g_new < g})
-        if g_new < g:
+                        "kept": keep})
+        if keep:
             cands[k] = news[k] = new
             preds, g = new["holdout_predictions"], g_new
     return news, preds, g, records
@@ -329,7 +335,8 @@ def _next_step(held, search, found: list, excluded: list, preds, level, t):
     joint, refits = [], []
     for c in promising:
         news, q, g_new, rec = _sweep(held, level.signal, search, list(found) + [c],
-                                     c["holdout_after"], range(len(found)))
+                                     c["holdout_after"], range(len(found)),
+                                     (1.0 + t.none_margin) * level.floor ** 2)
         refits += rec
         if any(n is not None for n in news[:-1]):
             joint.append({**c, "holdout_predictions": q, "joint_refits": news[:-1],
@@ -354,7 +361,7 @@ def forward_select(held, base, bd, scored, search: Search | None = None,
     at least half the explained share a verdict needs; at most
     ``thresholds.joint_candidates``) are scored with the effects found fitted
     again on top of them, each in turn, kept where that lowers the held-out gap
-    (an effect found first was calibrated without the later ones and absorbed
+    or leaves it at the floor (an effect found first was calibrated without the later ones and absorbed
     part of them); after such a step the newest effect is fitted again on top
     of the refitted ones.  When the search ends, every effect after the first
     must still improve the final model significantly (z ≥ Z_MIN, no channel
@@ -433,7 +440,8 @@ def forward_select(held, base, bd, scored, search: Search | None = None,
         if any(f["refined"] for f in found[:-1]):
             # the newest was fitted on top of the earlier effects before they were refitted
             news, q, g_new, rec = _sweep(held, level.signal, search,
-                                         [f["candidate"] for f in found], g, [len(found) - 1])
+                                         [f["candidate"] for f in found], g, [len(found) - 1],
+                                         (1.0 + t.none_margin) * level.floor ** 2)
             refits += rec
             if news[-1] is not None:
                 found[-1]["candidate"], found[-1]["refined"] = news[-1], True
