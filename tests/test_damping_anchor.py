@@ -62,3 +62,24 @@ def test_an_upper_frequency_below_f1_is_refused(case):
     ctx, *_ = case
     with pytest.raises(EffectError, match="above f1"):
         with_upper_damping_hz(ctx.setup, 2.0)
+
+
+@pytest.mark.parametrize("true_upper_hz, seed", [(42.0, 21), (26.0, 22)])
+def test_an_upper_frequency_off_the_grid_leaves_the_truth_in_the_ratio_interval(true_upper_hz,
+                                                                               seed):
+    """The field's law between two tried frequencies: the nearer one is kept and the
+    two-parameter interval still holds the true ratio."""
+    base, sensors = _setup("KO30", "RS", SENSORS)
+    banded = replace(base, bridge=band_damping(base.bridge, base.lowpass_hz))
+    truth = with_upper_damping_hz(apply_effect(banded, "damping", {"ratio": 0.02}),
+                                  true_upper_hz)
+    ctx = _context(banded, sensors, _records(truth, sensors, CHANNELS, (45.0, 60.0, 75.0),
+                                             seed=seed))
+    fit = CATALOGUE["damping"].fit(ctx)
+    model_upper = banded.bridge.rayleigh_hz[1]
+    tried = sorted(k * model_upper for k in UPPER_ANCHOR_FACTORS)
+    nearest = sorted(tried, key=lambda f: abs(f - true_upper_hz))[:2]
+    assert min(abs(fit.nuisance["upper_hz"] - f) for f in nearest) < 1e-9
+    lo, hi = fit.intervals["ratio"]
+    assert lo <= 0.02 <= hi
+    assert fit.parameters["ratio"] == pytest.approx(0.02, rel=0.05)

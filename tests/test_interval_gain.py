@@ -6,6 +6,7 @@ with drawn gains on seeded linear least-squares problems (several passages shari
 import numpy as np
 import pytest
 
+from master.diagnosis import calibrate
 from master.diagnosis.calibrate import (GAIN_UNCERTAINTY, gain_covariance,
                                         interval_covariance)
 
@@ -76,9 +77,10 @@ def test_a_scale_seen_by_one_channel_moves_one_for_one_with_its_gain():
     assert np.sqrt(cov[0, 0]) == pytest.approx(GAIN_UNCERTAINTY * theta, rel=1e-9)
 
 
-def test_is_part_of_the_interval_covariance_where_the_model_fits_exactly():
-    """No noise and no misfit: the sandwich and the jackknife are zero, the interval is the
-    gain term's alone (not zero: a perfect fit to records of an uncertain gain)."""
+def test_is_part_of_the_interval_covariance_where_the_model_fits_exactly(monkeypatch):
+    """No misfit: the jackknife is zero and the sandwich (here without its sensor-noise
+    floor) too, so the interval is the gain term's alone (not zero: a perfect fit to
+    records of an uncertain gain)."""
     rng = np.random.default_rng(13)
     J, rows, n_passages = _problem(rng)
     y = J @ np.array([1.0, 0.5])
@@ -86,13 +88,8 @@ def test_is_part_of_the_interval_covariance_where_the_model_fits_exactly():
     e = np.zeros_like(y)
     gains = gain_covariance(obj, J, e)
     assert np.all(np.diag(gains) > 0)
-    from master.diagnosis import calibrate
-    sandwich = calibrate.sandwich_covariance
-    try:
-        calibrate.sandwich_covariance = lambda *a, **k: np.zeros((2, 2))
-        cov = interval_covariance(obj, J, e)
-    finally:
-        calibrate.sandwich_covariance = sandwich
+    monkeypatch.setattr(calibrate, "sandwich_covariance", lambda *a, **k: np.zeros((2, 2)))
+    cov = interval_covariance(obj, J, e)
     assert np.diag(cov) == pytest.approx(np.diag(gains), rel=1e-9)
 
 
