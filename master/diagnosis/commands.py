@@ -160,8 +160,9 @@ def report_summary(report: dict) -> str:
         and remaining != "none" else ""
     lines = [f"verdict: {report['verdict']}{conf}{rest}"]
     for v in report.get("verdicts", []):
-        params = ", ".join(f"{k} = {val:.4g}{_interval(v.get('intervals', {}).get(k))}"
-                           if isinstance(val, (int, float)) else f"{k} = {val}"
+        params = ", ".join((f"{k} = {val:.4g}{_interval(v.get('intervals', {}).get(k))}"
+                            if isinstance(val, (int, float)) else f"{k} = {val}")
+                           + (" (at the end of its range)" if k in v.get("at_bound", ()) else "")
                            for k, val in v.get("parameters", {}).items())
         share = v.get("share")
         lines.append(f"  {v['effect']}: {params}" + (f"; share of the excess {share:.0%}"

@@ -139,6 +139,9 @@ def run_candidate(ctx, effect_id: str) -> dict:
                    calibration_gap=fit.calibration_gap,
                    simulations=fit.simulations + len(ctx.holdout), notes=fit.notes,
                    holdout_predictions=preds)
+        at_bound = CATALOGUE[effect_id].at_bounds(fit.parameters)
+        if at_bound:
+            out["at_bound"] = at_bound
     except NotApplicable as exc:
         out.update(status="not_applicable", reason=str(exc))
     except Exception as exc:  # reported, never dropped: the diagnosis goes on
@@ -343,7 +346,8 @@ def _candidate_entry(c: dict) -> dict:
              "shrink": c["shrink"], "status": c["status"], "z": c["z"],
              "explained": c["explained"], "calibration_gap": c.get("calibration_gap"),
              "simulations": c.get("simulations"), "wall_time_s": c.get("wall_time_s")}
-    for key in ("error", "reason", "notes", "z_vs_best", "z_channels", "residual_rel_channels"):
+    for key in ("error", "reason", "notes", "z_vs_best", "z_channels", "residual_rel_channels",
+                "at_bound"):
         if key in c:
             entry[key] = c[key]
     if c.get("nuisance"):
@@ -427,7 +431,8 @@ def build_report(campaign, ctx, bd, scored, decision, thresholds, consistency, r
                          "holdout_after": f["holdout_after"],
                          "confounded_with": f["confounded_with"], "refined": f["refined"],
                          "evidence": f["evidence"],
-                         **({"nuisance": c["nuisance"]} if c.get("nuisance") else {})})
+                         **({"nuisance": c["nuisance"]} if c.get("nuisance") else {}),
+                         **({"at_bound": c["at_bound"]} if c.get("at_bound") else {})})
     loc = bd.location()
     channels = _channels(ctx, bd)
     sensor = loc["sensor"]

@@ -31,7 +31,7 @@ def _candidate_table(candidates) -> list:
         joint = "".join(f"; with `{r['effect']}` fitted again: {_params(r['parameters'])}"
                         for r in c.get("with_refits", ()))
         lines.append(f"| `{c['effect']}` | {status} | "
-                     f"{_params_with_intervals(c['parameters'], c.get('intervals', {}))}{joint} | "
+                     f"{_described_params(c)}{joint} | "
                      f"{_fmt(c['holdout_after'], '.4f')} | {_fmt(c['shrink'], '.3f')} | "
                      f"{_fmt(c['explained'], '.2f')} | {_fmt(c['z'], '.1f')} |")
     return lines
@@ -43,10 +43,18 @@ def _interval(iv, spec=".4g") -> str:
     return f"[{_fmt(iv[0], spec)}, {_fmt(iv[1], spec)}]"
 
 
-def _params_with_intervals(params: dict, intervals: dict) -> str:
+def _params_with_intervals(params: dict, intervals: dict, at_bound=()) -> str:
     return ", ".join(f"{k} = {_fmt(v, '.4g')}"
                      + (f" {_interval(intervals[k])}" if intervals and k in intervals else "")
+                     + (" (**at the end of its physical range**)" if k in at_bound else "")
                      for k, v in params.items()) or "–"
+
+
+def _described_params(entry: dict) -> str:
+    """A candidate's or verdict's parameters with their intervals, those at an end of their
+    physical range marked."""
+    return _params_with_intervals(entry.get("parameters", {}), entry.get("intervals", {}),
+                                  entry.get("at_bound", ()))
 
 
 def markdown(report: dict) -> str:
@@ -90,7 +98,7 @@ def markdown(report: dict) -> str:
                   "confounded with |", "|---|---|---|---|---|---|---|"]
         for k, v in enumerate(found, 1):
             lines.append(f"| {k} | `{v['effect']}` | "
-                         f"{_params_with_intervals(v['parameters'], v.get('intervals', {}))} | "
+                         f"{_described_params(v)} | "
                          f"{_fmt(v['share'], '.2f')} {_interval(v.get('share_interval'), '.2f')} | "
                          f"{_fmt(v['holdout_after'], '.4f')} | {_fmt(v['evidence']['z'], '.1f')} | "
                          f"{', '.join(v['confounded_with']) or '–'} |")

@@ -33,6 +33,9 @@ class NoFmuParameters(ValueError):
     """The FMUs have no parameters for a part of the model setup (the message says which)."""
 
 
+AT_BOUND_UNIT = 0.005   # a fitted value this close to an end of its range (unit scale) is at it
+
+
 @dataclass(frozen=True)
 class ParameterRange:
     """A calibrated parameter [unit] and its physical range [low, high]."""
@@ -94,6 +97,24 @@ class Effect(ABC):
             if p.name == name:
                 return p
         raise EffectError(f"effect {self.id} has no parameter {name!r}")
+
+    def at_bounds(self, params: dict) -> list[str]:
+        """Names of the calibrated parameters in ``params`` that sit at an end of their
+        physical range (within :data:`AT_BOUND_UNIT` of it on the range's unit scale): the
+        records ask for more than the effect can give, a sign of another cause."""
+        out = []
+        for spec in self.parameters:
+            if not (math.isfinite(spec.low) and math.isfinite(spec.high)):
+                continue            # an open range (a joint's place) has no end to sit at
+            value = params.get(spec.name)
+            if isinstance(value, bool) or not isinstance(value, (int, float, np.floating)) \
+                    or not math.isfinite(value) or not spec.contains(value) \
+                    or (spec.log and value <= 0):
+                continue
+            s = spec.to_unit(float(value))
+            if s <= AT_BOUND_UNIT or s >= 1.0 - AT_BOUND_UNIT:
+                out.append(spec.name)
+        return out
 
     def number(self, params: dict, name: str, check_range: bool = True) -> float:
         """Parameter ``name`` of ``params`` as a float, checked against its range."""
