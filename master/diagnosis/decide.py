@@ -44,9 +44,9 @@ fitted again *on top of* the effects found (:class:`Search`) and the same
 step decides on held-out passages, from the enriched model's predictions.
 The most promising candidates of a step are also scored with the earlier
 effects fitted again on top of them (kept where that lowers the held-out
-gap or leaves it at the floor), and a later effect that no longer improves the final model
-significantly, or removes less than SHARE_MIN of the baseline's excess in it,
-is dropped.  When no single effect qualifies, the best
+gap or leaves it at the floor), and a later effect that no longer improves
+the final model significantly, or removes less than SHARE_MIN of the
+baseline's excess in it, is dropped.  When no single effect qualifies, the best
 significant one (explaining at least PART_MIN) may start the search: a second
 effect on top of it must pass the step's guards with PART_MIN in place of
 EXPLAINED_MIN, and the pair is accepted when together the two remove at least
@@ -361,11 +361,11 @@ def forward_select(held, base, bd, scored, search: Search | None = None,
     at least half the explained share a verdict needs; at most
     ``thresholds.joint_candidates``) are scored with the effects found fitted
     again on top of them, each in turn, kept where that lowers the held-out gap
-    or leaves it at the floor (an effect found first was calibrated without the later ones and absorbed
-    part of them); after such a step the newest effect is fitted again on top
-    of the refitted ones.  When the search ends, every effect after the first
-    must still improve the final model significantly (z ≥ Z_MIN, no channel
-    worse, lower gap than without it) or it is dropped.  The shares follow the
+    or leaves it at the floor (an effect found first was calibrated without the
+    later ones and absorbed part of them); after such a step the newest effect
+    is fitted again on top of the refitted ones.  When the search ends, every
+    effect after the first must still improve the final model significantly
+    (z ≥ Z_MIN, no channel worse, lower gap than without it) or it is dropped.  The shares follow the
     order found with the final parameters (g_k from ``search.predict`` of the
     first k effects).
 
