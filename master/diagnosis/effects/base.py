@@ -108,8 +108,7 @@ class Effect(ABC):
                 continue            # an open range (a joint's place) has no end to sit at
             value = params.get(spec.name)
             if isinstance(value, bool) or not isinstance(value, (int, float, np.floating)) \
-                    or not math.isfinite(value) or not spec.contains(value) \
-                    or (spec.log and value <= 0):
+                    or not math.isfinite(value) or not spec.contains(value):
                 continue
             s = spec.to_unit(float(value))
             if s <= AT_BOUND_UNIT or s >= 1.0 - AT_BOUND_UNIT:
