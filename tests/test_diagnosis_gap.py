@@ -142,6 +142,42 @@ def test_decision_rule():
     assert decide([p], [truth], bd, scored, Thresholds())["verdict"] == "none"
 
 
+@pytest.mark.parametrize("seed", [3, 11])
+def test_a_temperature_effect_without_a_temperature_trend_is_a_stiffness_change(seed):
+    """bridge_stiffness is temperature_stiffness with per_degree = 0: where the two are not
+    separated on held-out passages and per_degree's 90 % interval holds 0, the verdict is the
+    simpler one (the independent field's stiffness × 0.889 was once named a temperature effect
+    with per_degree 5.8e-5 [−5.9e-5, 1.8e-4]); where the interval excludes 0 it is not."""
+    p, truth = _noise_passage(seed)
+    base = truth.copy()
+    base[1] *= 0.7
+    near = truth + 0.02 * (base - truth)         # a little worse, within the noise: not separated
+
+    def run(intervals, first="temperature_stiffness"):
+        temp = dict(_candidate("temperature_stiffness", [truth if first else near]),
+                    parameters={"factor_at_20c": 0.8896, "per_degree": 5.8e-5},
+                    intervals={"factor_at_20c": [0.8885, 0.8907], "per_degree": intervals})
+        stiff = dict(_candidate("bridge_stiffness", [near if first else truth]),
+                     parameters={"factor": 0.889}, intervals={"factor": [0.888, 0.890]})
+        bd, scored = score_candidates([p], [base], [None], [temp, stiff], BANDS, LP)
+        assert scored[0]["effect"] == ("temperature_stiffness" if first else "bridge_stiffness")
+        return decide([p], [base], bd, scored)
+
+    out = run([-5.9e-5, 1.8e-4])
+    assert out["verdict"] == "bridge_stiffness" and out["confounded_with"] == []
+    assert any("special case of temperature_stiffness" in r for r in out["reasons"])
+    assert set(out["excluded"]) == {"bridge_stiffness", "temperature_stiffness"}
+    out = run([2.0e-5, 1.8e-4])                  # a trend with temperature: the general effect
+    assert out["verdict"] == "temperature_stiffness"
+    assert out["confounded_with"] == ["bridge_stiffness"]
+    # the stiffness change first: the temperature effect is a confound only with a trend
+    out = run([-5.9e-5, 1.8e-4], first=None)
+    assert out["verdict"] == "bridge_stiffness" and out["confounded_with"] == []
+    out = run([2.0e-5, 1.8e-4], first=None)
+    assert out["verdict"] == "bridge_stiffness"
+    assert out["confounded_with"] == ["temperature_stiffness"]
+
+
 def test_a_candidate_that_worsens_a_channel_does_not_qualify():
     p, truth = _noise_passage(4)
     base = truth.copy()

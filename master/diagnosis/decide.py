@@ -32,10 +32,12 @@ One step (:func:`decide`):
    that candidate's prediction to the best's is not significant (z < Z_SEP)
    or explains less than SEP_MIN more of the excess — is listed in
    ``confounded_with``.
-4. Parsimony: an entry step or a rail joint is a special rail profile, so
-   when ``track_irregularity`` (an identified profile with many
-   coefficients) and one of those two are not clearly separated, the
-   simpler one is the verdict and the profile is not a confound.
+4. Parsimony: an entry step or a rail joint is a special rail profile, and
+   ``bridge_stiffness`` is ``temperature_stiffness`` with per_degree = 0, so
+   when the general effect and its special case are not clearly separated
+   and the general fit reduces to the special case (a profile always; the
+   temperature effect where per_degree's 90 % interval holds 0), the
+   simpler one is the verdict and the general one is not a confound.
 
 Several effects (:func:`forward_select`): after a verdict, while the gap
 left is above the floor (rule 1) and fewer than MAX_EFFECTS effects are
@@ -237,17 +239,19 @@ def decide(held, base, bd, scored, thresholds: Thresholds = Thresholds()) -> dic
         if z_sep < t.z_sep or best["explained"] - c["explained"] < t.sep_min:
             confounds.append(c)
     unseparated = [best] + confounds
+    general = CATALOGUE.get(best["effect"])
     for simple in NESTED.get(best["effect"], ()):
         alt = [c for c in confounds if c["effect"] == simple]
-        if alt:
-            out["reasons"].append(f"{simple} is a special rail profile and explains the gap as "
-                                  f"well as {best['effect']}: the simpler effect is preferred")
+        if alt and general.reduces_to(simple, best.get("parameters") or {},
+                                      best.get("intervals") or {}):
+            out["reasons"].append(f"{simple} is a special case of {best['effect']} and explains "
+                                  f"the gap as well: the simpler effect is preferred")
             confounds = [c for c in confounds if c is not alt[0]]
             best = alt[0]
             break
-    nested_in = {k for k, v in NESTED.items() if best["effect"] in v}
-    confounds = [c for c in confounds if c["effect"] not in nested_in
-                 and best["effect"] not in NESTED.get(c["effect"], ())]
+    # a special case beside the general effect it reduces to is no confound of it (nor the
+    # general effect of its special case): the verdict names the simpler of the two
+    confounds = [c for c in confounds if not _nested_pair(best, c)]
     out["verdict"] = best["effect"]
     out["chosen"] = best
     out["confounded_with"] = [c["effect"] for c in confounds]
@@ -258,6 +262,18 @@ def decide(held, base, bd, scored, thresholds: Thresholds = Thresholds()) -> dic
         out["reasons"].append("not clearly better than " + ", ".join(
             f"{c['effect']} (explained {c['explained']:.0%})" for c in confounds))
     return out
+
+
+def _nested_pair(a: dict, b: dict) -> bool:
+    """Whether candidates ``a`` and ``b`` are a special case and a general effect whose
+    fit reduces to it (:meth:`.effects.base.Effect.reduces_to`), in either order."""
+    for general, simple in ((a, b), (b, a)):
+        if simple["effect"] in NESTED.get(general["effect"], ()) and \
+                CATALOGUE[general["effect"]].reduces_to(simple["effect"],
+                                                        general.get("parameters") or {},
+                                                        general.get("intervals") or {}):
+            return True
+    return False
 
 
 def shares(gaps, floor: float) -> tuple[list[float], float]:

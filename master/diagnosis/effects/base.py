@@ -77,7 +77,8 @@ class Effect(ABC):
     parameters: ClassVar[tuple[ParameterRange, ...]]
     acts_on: ClassVar[str]
     in_catalogue: ClassVar[bool] = True
-    # Catalogue effects that are special cases of this one (the decision prefers them).
+    # Catalogue effects that are special cases of this one: where this one is not clearly
+    # better and its fit :meth:`reduces_to` the special case, the decision prefers it.
     special_cases: ClassVar[tuple[str, ...]] = ()
     # The parameter the blind test scores (None: the first) and the origin its relative
     # error is taken from: |found − true| / |true − error_origin|.
@@ -97,6 +98,14 @@ class Effect(ABC):
             if p.name == name:
                 return p
         raise EffectError(f"effect {self.id} has no parameter {name!r}")
+
+    def reduces_to(self, simple: str, parameters: dict, intervals: dict) -> bool:
+        """Whether a fit of this effect (its ``parameters`` and their 90 % ``intervals``) is
+        consistent with its special case ``simple`` (one of :attr:`special_cases`).  By
+        default always: the special case is a member of this effect's family (a rail step
+        is one rail profile), so held-out passages that cannot tell them apart decide for
+        the simpler one.  An effect whose special case is a parameter value overrides it."""
+        return simple in self.special_cases
 
     def at_bounds(self, params: dict) -> list[str]:
         """Names of the calibrated parameters in ``params`` that sit at an end of their

@@ -209,6 +209,18 @@ class TemperatureStiffnessEffect(Effect):
     acts_on = "span"
     main_parameter = "per_degree"
     error_origin = 0.0
+    special_cases = ("bridge_stiffness",)     # per_degree = 0
+
+    def reduces_to(self, simple, parameters, intervals):
+        """``bridge_stiffness`` where the 90 % interval of ``per_degree`` holds 0 (without
+        an interval: where the fitted value is 0): the passages' temperatures then show no
+        change of EI with temperature, only one factor for all of them."""
+        if simple != "bridge_stiffness":
+            return False
+        iv = (intervals or {}).get("per_degree")
+        if iv is not None and all(v is not None for v in iv):
+            return iv[0] <= 0.0 <= iv[1]
+        return parameters.get("per_degree") == 0.0
 
     def default_parameters(self, span_m):
         return {"factor_at_20c": 0.95, "per_degree": -0.005}
