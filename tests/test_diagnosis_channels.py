@@ -237,11 +237,38 @@ def test_temperature_stiffness_recovers_both_parameters():
     assert fit.parameters["per_degree"] == pytest.approx(-0.004, abs=0.0008)
     lo, hi = fit.intervals["per_degree"]
     assert lo < fit.parameters["per_degree"] < hi
+    # a real trend with temperature: the fit does not reduce to a stiffness change
+    assert hi < 0.0
+    assert not CATALOGUE["temperature_stiffness"].reduces_to("bridge_stiffness",
+                                                             fit.parameters, fit.intervals)
     # without temperatures the effect cannot be tried
     from master.diagnosis.calibrate import NotApplicable
     with pytest.raises(NotApplicable, match="temperature_c"):
         CATALOGUE["temperature_stiffness"].fit(replace(ctx, setup=replace(ctx.setup,
                                                                           temperatures_c=())))
+
+
+def test_a_stiffness_change_fitted_as_a_temperature_effect_reduces_to_it():
+    """EI × 0.89 whatever the temperature: the temperature fit finds the factor and a
+    per_degree interval that holds 0, so it reduces to ``bridge_stiffness`` (the decision's
+    parsimony rule, decide.py; the independent field's field09 in small).  A 90 % interval
+    misses 0 one time in ten: over four noise draws at least three must hold it."""
+    base, sensors = _setup("KO30", "R")
+    temps = (15.0, 4.0, 27.0, 9.0, 22.0)          # not in the order of the speeds
+    base = replace(base, temperatures_c=temps)
+    truth = apply_effect(base, "bridge_stiffness", {"factor": 0.89})
+    clean = _clean(truth, sensors, V1, (40, 50, 60, 70, 80))
+    effect = CATALOGUE["temperature_stiffness"]
+    reduced = 0
+    for seed in (8, 9, 10, 11):
+        ctx = _context(base, sensors, _noisy(clean, V1, seed, temps=list(temps)))
+        fit = effect.fit(ctx)
+        assert fit.parameters["factor_at_20c"] == pytest.approx(0.89, abs=0.003)
+        lo, hi = fit.intervals["per_degree"]
+        assert hi - lo < 0.001 and abs(fit.parameters["per_degree"]) < 5e-4
+        reduced += effect.reduces_to("bridge_stiffness", fit.parameters, fit.intervals)
+        assert not effect.reduces_to("payload", fit.parameters, fit.intervals)
+    assert reduced >= 3
 
 
 def test_per_passage_trains_run_their_own_composition():
