@@ -160,3 +160,30 @@ def test_delays_answer_to_the_model_at_the_recorded_mean_speed(seed, monkeypatch
     _, free = calibrate_timing(passages, None, _simulate, 4.0)
     assert not free.mean_speed_held
     assert np.max(np.abs(left_over(free))) > 2e-3
+
+
+@pytest.mark.parametrize("seed", [5, 6])
+def test_a_small_common_factor_is_left_to_a_fitted_speed_error(seed):
+    """On top of a model with ``speed_error`` applied (``hold_small_common=False``: the second
+    pass of a diagnosis that found it) a small common factor (0.4 %) refines that ratio: the
+    delays are fitted beside it and are the chains' own, and the factor stays in the records
+    for the ratio's refit.  Held at 1 (the default), the delays absorb part of it."""
+    rng = np.random.default_rng(seed)
+    delays = rng.uniform(-5e-3, 5e-3, 4)
+    scatter = rng.uniform(-0.002, 0.002, 5)
+    factors = 0.996 * np.exp(scatter - scatter.mean())
+    recorded = [22.0, 31.0, 40.0, 49.0, 58.0]
+    passages = _campaign(rng, delays, factors, recorded)
+    _, held = calibrate_timing(passages, None, _simulate, 4.0)
+    refined, free = calibrate_timing(passages, None, _simulate, 4.0, hold_small_common=False)
+    assert held.mean_speed_held and not free.mean_speed_held
+    assert np.max(np.abs(np.array(free.delays_s) - delays)) < 3e-4
+    assert np.max(np.abs(np.array(held.delays_s) - delays)) > 1e-3
+    assert free.common_speed_factor == pytest.approx(0.996, rel=5e-4)
+    # judged with the factor taken (by the ratio's refit) the timing is applied; only the
+    # scatter is corrected in the records, the common factor is left in them for the ratio
+    assert free.applied and free.gap_after < 0.05 * free.gap_before
+    got = np.log(free.speed_factors)
+    assert np.max(np.abs(got - (scatter - scatter.mean()))) < 5e-4
+    assert np.mean(np.log([q.speed_kmh / v for q, v in zip(refined, recorded)])) \
+        == pytest.approx(0.0, abs=1e-12)

@@ -147,8 +147,11 @@ class DiagnosisContext:
         if not self.untimed:
             raise ValueError("retimed: the context has no passages as measured (built with "
                              "timing=False)")
+        # with speed_error in the model a small common speed factor refines its ratio, so
+        # it is left in the records for the ratio's refit, not held at 1 (timing.py)
         passages, cal = calibrate_timing(self.untimed, setup, simulate, self.f1_hz,
-                                         EffectNuisances.for_setup(setup))
+                                         EffectNuisances.for_setup(setup),
+                                         hold_small_common="speed_error" not in on_top_of)
         report = {**cal.as_dict(), "pass": 2, "fitted_on_top_of": list(on_top_of),
                   "first_pass": self.timing}
         log.info("campaign %s: timing calibration on top of %s %s", self.campaign,

@@ -197,7 +197,7 @@ def decide(held, base, bd, scored, thresholds: Thresholds = Thresholds()) -> dic
     same ``gap``, ``floor`` and ``signal``).  Besides ``verdict`` and
     ``confounded_with`` the result holds ``chosen`` (the verdict's candidate, or
     None) and ``excluded`` (the verdict and every qualifying candidate it is not
-    clearly separated from, nested rail profiles included: they are not tried
+    clearly separated from, nested special cases included: they are not tried
     again on top of it).
     """
     t = thresholds

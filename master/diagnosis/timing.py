@@ -202,7 +202,8 @@ def fit_speed_factor(passage, measured, predict, y0, weights, rows, edge_hz) -> 
     return s, y
 
 
-def calibrate_timing(passages, setup, simulate, f1_hz: float, nuisances=None) -> tuple:
+def calibrate_timing(passages, setup, simulate, f1_hz: float, nuisances=None,
+                     hold_small_common: bool = True) -> tuple:
     """(passages with refined timing, :class:`TimingCalibration`) of ``passages`` under the
     baseline ``setup``; ``simulate(setup, passage)`` → (C, n) prediction.
 
@@ -214,7 +215,13 @@ def calibrate_timing(passages, setup, simulate, f1_hz: float, nuisances=None) ->
     model error as a wheel detector's —, delays and speeds are fitted again with the
     speeds' geometric mean held at the recorded one, so the delays answer to the model
     that is applied (``mean_speed_held``); a larger one is a speed error the catalogue must
-    see and the first fit stands.
+    see and the first fit stands.  ``hold_small_common`` False: the first fit stands
+    whatever the common factor — for a ``setup`` that has ``speed_error`` applied, whose
+    ratio a small common factor refines: held at 1, the delays would absorb it and the
+    ratio, fitted again on the refined records, would keep its bias (independent field,
+    a speed error of 0.9399: 0.9389 with a common factor of 1.0010 left to the delays);
+    the acceptance rule then judges the model at the common factor too (the ratio's refit
+    takes it), while the records keep it.
 
     ``nuisances`` (optional, :class:`master.diagnosis.timing_nuisances.EffectNuisances`):
     effects linearised about ``setup`` — ``names`` and ``columns(passage, prediction)`` →
@@ -257,7 +264,7 @@ def calibrate_timing(passages, setup, simulate, f1_hz: float, nuisances=None) ->
     logs, delays, coef, fitted, derivatives = _refine(passages, predictors, weights, cols,
                                                       logs, coef_alone, runs, zero_mean=False)
     common = float(np.mean(logs))
-    refitted = abs(common) <= COMMON_REFIT_BOUND
+    refitted = hold_small_common and abs(common) <= COMMON_REFIT_BOUND
     if refitted:
         # the common factor is removed from the model applied, and one this small is as
         # likely model error as a speed error: the delays fitted beside it would answer
@@ -279,7 +286,10 @@ def calibrate_timing(passages, setup, simulate, f1_hz: float, nuisances=None) ->
     # the baseline at the refined speeds, linear in the small deviation (report only)
     # (with the effects fitted beside the timing: the acceptance rule's; without: the
     # baseline's, what the search starts from)
-    at_refined = [y + (d - s) * dy for y, d, s, dy in zip(fitted, deviation, logs, derivatives)]
+    # on top of a speed_error (not hold_small_common) the common factor left in the records
+    # is the ratio's to take when it is fitted again: judged as taken, not as a misfit
+    judged = deviation if hold_small_common else deviation + common
+    at_refined = [y + (d - s) * dy for y, d, s, dy in zip(fitted, judged, logs, derivatives)]
     gap_judged = float(gap_of(refined, at_refined))
     gap_after = gap_judged if cols is None else \
         float(gap_of(refined, [y - c @ coef for y, c in zip(at_refined, cols)]))
