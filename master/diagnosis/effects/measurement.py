@@ -24,9 +24,10 @@ class SpeedErrorEffect(FactorEffect):
     Where the campaign's timing was calibrated, each passage's speed scatter about the
     campaign's mean was removed (:mod:`..timing`), so the ratio is that of the mean of
     the passages' real speeds: a detector's systematic error plus the mean of its
-    scatter, which no record can tell apart.  The interval adds that mean's uncertainty,
-    s/√n (s the spread of the n fitted log speed factors, Student's 95 % quantile at
-    n − 1 degrees of freedom), to the fit's in quadrature (:func:`scatter_half_width`).
+    scatter, which no record can tell apart.  The interval adds that mean's 90 %
+    half-width, t·s/√n (s the spread of the n fitted log speed factors, t Student's 95 %
+    quantile at n − 1 degrees of freedom), to the fit's in quadrature
+    (:func:`scatter_half_width`).
     """
 
     id = "speed_error"
