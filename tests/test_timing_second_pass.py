@@ -262,3 +262,21 @@ def test_a_second_pass_that_fails_leaves_the_first_standing(case, monkeypatch):
     assert second["fitted_on_top_of"] == ["bridge_stiffness"]
     assert "EffectError" in second["reason"] and "0.072" in second["reason"]
     assert mine.timing["pass"] == 1 and "second_pass" not in ctx.timing
+
+
+def test_on_top_of_an_effect_on_the_speed_the_common_factor_is_not_held(case, monkeypatch):
+    """The second pass on top of ``speed_error`` (an effect that acts on the speed) leaves a
+    small common speed factor to it; on top of any other effect it is held at 1."""
+    from master.diagnosis import context
+    base, truth, ctx = case
+    seen = []
+
+    def spy(*args, hold_small_common=True, **kw):
+        seen.append(hold_small_common)
+        raise ValueError("spied")
+
+    monkeypatch.setattr(context, "calibrate_timing", spy)
+    for on_top_of in (["speed_error"], ["bridge_stiffness"], ["payload", "speed_error"]):
+        with pytest.raises(ValueError, match="spied"):
+            ctx.retimed(truth, on_top_of)
+    assert seen == [False, True, False]

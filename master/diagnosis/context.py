@@ -143,15 +143,17 @@ class DiagnosisContext:
         report is the calibration's with ``pass`` 2, ``fitted_on_top_of`` and the first
         pass's report (``first_pass``).
         """
+        from .effects import get_effect
         from .models import simulate
         if not self.untimed:
             raise ValueError("retimed: the context has no passages as measured (built with "
                              "timing=False)")
-        # with speed_error in the model a small common speed factor refines its ratio, so
-        # it is left in the records for the ratio's refit, not held at 1 (timing.py)
+        # with an effect on the speed in the model (speed_error) a small common speed factor
+        # refines it, so it is left in the records for its refit, not held at 1 (timing.py)
+        on_speed = any(get_effect(e, field_only=True).acts_on == "speed" for e in on_top_of)
         passages, cal = calibrate_timing(self.untimed, setup, simulate, self.f1_hz,
                                          EffectNuisances.for_setup(setup),
-                                         hold_small_common="speed_error" not in on_top_of)
+                                         hold_small_common=not on_speed)
         report = {**cal.as_dict(), "pass": 2, "fitted_on_top_of": list(on_top_of),
                   "first_pass": self.timing}
         log.info("campaign %s: timing calibration on top of %s %s", self.campaign,

@@ -239,16 +239,12 @@ def decide(held, base, bd, scored, thresholds: Thresholds = Thresholds()) -> dic
         if z_sep < t.z_sep or best["explained"] - c["explained"] < t.sep_min:
             confounds.append(c)
     unseparated = [best] + confounds
-    general = CATALOGUE.get(best["effect"])
-    for simple in NESTED.get(best["effect"], ()):
-        alt = [c for c in confounds if c["effect"] == simple]
-        if alt and general.reduces_to(simple, best.get("parameters") or {},
-                                      best.get("intervals") or {}):
-            out["reasons"].append(f"{simple} is a special case of {best['effect']} and explains "
-                                  f"the gap as well: the simpler effect is preferred")
-            confounds = [c for c in confounds if c is not alt[0]]
-            best = alt[0]
-            break
+    simpler = [c for c in confounds if _reduces(best, c)]
+    if simpler:
+        out["reasons"].append(f"{simpler[0]['effect']} is a special case of {best['effect']} "
+                              f"and explains the gap as well: the simpler effect is preferred")
+        confounds = [c for c in confounds if c is not simpler[0]]
+        best = simpler[0]
     # a special case beside the general effect it reduces to is no confound of it (nor the
     # general effect of its special case): the verdict names the simpler of the two
     confounds = [c for c in confounds if not _nested_pair(best, c)]
@@ -264,16 +260,19 @@ def decide(held, base, bd, scored, thresholds: Thresholds = Thresholds()) -> dic
     return out
 
 
+def _reduces(general: dict, simple: dict) -> bool:
+    """Whether candidate ``simple`` is a special case of candidate ``general`` and
+    ``general``'s fit reduces to it (:meth:`.effects.base.Effect.reduces_to`)."""
+    return simple["effect"] in NESTED.get(general["effect"], ()) and \
+        CATALOGUE[general["effect"]].reduces_to(simple["effect"],
+                                                general.get("parameters") or {},
+                                                general.get("intervals") or {})
+
+
 def _nested_pair(a: dict, b: dict) -> bool:
-    """Whether candidates ``a`` and ``b`` are a special case and a general effect whose
-    fit reduces to it (:meth:`.effects.base.Effect.reduces_to`), in either order."""
-    for general, simple in ((a, b), (b, a)):
-        if simple["effect"] in NESTED.get(general["effect"], ()) and \
-                CATALOGUE[general["effect"]].reduces_to(simple["effect"],
-                                                        general.get("parameters") or {},
-                                                        general.get("intervals") or {}):
-            return True
-    return False
+    """Whether candidates ``a`` and ``b`` are a general effect and a special case it
+    reduces to, in either order."""
+    return _reduces(a, b) or _reduces(b, a)
 
 
 def shares(gaps, floor: float) -> tuple[list[float], float]:
