@@ -429,3 +429,82 @@ def test_a_refit_at_the_floor_is_kept_though_a_little_worse_on_held_out(tmp_path
     assert payload["refined"] is kept
     assert payload["candidate"]["parameters"]["scale"] == (refit_scale if kept else 1.0)
     _check_shares(out)
+
+
+class NestedSearch(FakeSearch):
+    """``temperature_stiffness`` and its special case ``bridge_stiffness`` both predict the
+    payload component; the temperature fit's per_degree interval is ``first_iv`` at step 1
+    and ``refit_iv`` when it is fitted again on top of a later effect."""
+
+    COMPONENT = {"temperature_stiffness": "payload", "bridge_stiffness": "payload"}
+
+    def __init__(self, *args, first_iv, refit_iv, **kw):
+        super().__init__(*args, **kw)
+        self.iv, self.refit_iv, self.in_place = first_iv, refit_iv, []
+
+    def predict(self, found):
+        return super().predict([dict(c, effect=self.COMPONENT.get(c["effect"], c["effect"]))
+                                for c in found])
+
+    def candidate(self, effect, scale, others=()):
+        out = super().candidate(effect, scale, others)
+        if effect == "temperature_stiffness":
+            out["parameters"]["per_degree"] = 0.5 * (self.iv[0] + self.iv[1])
+            out["intervals"] = {"per_degree": list(self.iv)}
+        return out
+
+    def refit(self, found, k):
+        self.iv = self.refit_iv
+        return super().refit(found, k)
+
+    def fit_in_place(self, found, k, effect_id):
+        self.in_place.append((found[k]["effect"], effect_id))
+        others = [c for j, c in enumerate(found) if j != k]
+        return self.candidate(effect_id, self.scale(effect_id), others)
+
+
+@pytest.mark.parametrize("refit_iv, special_scale, swapped", [
+    ((-1.0e-4, 3.7e-4), 1.0, True),      # field08: the refit holds 0, the special case as good
+    ((1.0e-4, 3.7e-4), 1.0, False),      # the refit still shows a trend with temperature
+    ((-1.0e-4, 3.7e-4), 0.5, False),     # it reduces, but the special case is clearly worse
+])
+def test_a_general_effect_whose_refit_reduces_is_replaced_by_its_special_case(
+        tmp_path, filtered, refit_iv, special_scale, swapped):
+    """Step 1 names temperature_stiffness (its per_degree interval excludes 0 while the later
+    effect's misfit is in the records; bridge_stiffness is its confound); refitted on top of
+    the entry step its interval holds 0.  After the search the special case, fitted in its
+    place, is the verdict where it explains the gap as well (independent field08)."""
+    ctx = _campaign(tmp_path / "nested", {"payload": 1.0, "entry_step": 0.8}, seed=21)
+    held = ctx.held()
+    base = [np.zeros_like(p.measured) for p in held]
+    search = NestedSearch(ctx, filtered, ["entry_step", "damping"],
+                          fitted={"entry_step": 0.8, "temperature_stiffness": 1.0,
+                                  "bridge_stiffness": special_scale},
+                          refits=True, first_iv=(4.2e-4, 1.7e-3), refit_iv=refit_iv)
+    first = [search.candidate("temperature_stiffness", 1.05),
+             search.candidate("bridge_stiffness", 1.1), search.candidate("damping", 1.0)]
+    bd, scored = score_candidates(held, base, base, first, ctx.bands, ctx.lowpass_hz)
+    single = decide(held, base, bd, [dict(c) for c in scored])
+    assert single["verdict"] == "temperature_stiffness"
+    assert single["confounded_with"] == ["bridge_stiffness"]
+    out = forward_select(held, base, bd, scored, search)
+    names = [v["effect"] for v in out["verdicts"]]
+    reduces = refit_iv[0] <= 0.0 <= refit_iv[1]
+    assert search.in_place == ([("temperature_stiffness", "bridge_stiffness")] if reduces
+                               else [])
+    assert out["verdicts"][0]["refined"]
+    if swapped:
+        assert names == ["bridge_stiffness", "entry_step"]
+        assert out["verdict"] == "bridge_stiffness" and out["confounded_with"] == []
+        first_found = out["verdicts"][0]
+        assert first_found["general"] == "temperature_stiffness"
+        assert first_found["candidate"]["parameters"] == {"scale": 1.0}
+        assert any("reduces to its special case bridge_stiffness" in r for r in out["reasons"])
+    else:
+        assert names == ["temperature_stiffness", "entry_step"]
+        assert out["verdict"] == "temperature_stiffness"
+        assert not any("reduces to its special case" in r for r in out["reasons"])
+    assert out["remaining"] == "none"
+    assert out["holdout_after"] == pytest.approx(gap_of(held, out["final_predictions"],
+                                                        bd.signal))
+    _check_shares(out)

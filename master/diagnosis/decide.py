@@ -303,6 +303,12 @@ class Search(ABC):
         ``holdout_predictions`` are of the model with all of them (None: not possible)."""
         return None
 
+    def fit_in_place(self, found: list, k: int, effect_id: str) -> dict | None:
+        """Effect ``effect_id`` fitted in place of ``found[k]``, on top of the other effects
+        found; its ``holdout_predictions`` are of the model with them and it (None: not
+        possible, e.g. ``effect_id`` is not a candidate of this diagnosis)."""
+        return None
+
     @abstractmethod
     def predict(self, found: list) -> list:
         """Held-out predictions of the model with the effects ``found`` (as calibrated)."""
@@ -335,6 +341,48 @@ def _sweep(held, signal, search, cands: list, g: float, indices, floor_gap2: flo
             cands[k] = news[k] = new
             preds, g = new["holdout_predictions"], g_new
     return news, preds, g, records
+
+
+def _prefer_special_cases(held, search, found: list, preds, g: float, level, t):
+    """Rule 4 (parsimony) after the refits: a general effect found whose final fit (refitted
+    on top of the later effects) reduces to one of its special cases is replaced by that
+    special case, fitted in its place on top of the others, where the held-out passages do
+    not clearly tell the two apart — the step's separation rule, with the share of the
+    baseline's excess in place of the step's: the drop from the special case's predictions
+    to the general one's has z < Z_SEP or removes less than SEP_MIN of the excess.  At the
+    step the general fit could not reduce because a later effect's misfit was still in the
+    records (independent field08: temperature_stiffness's per_degree 1.08e-3 [4.2e-4,
+    1.7e-3] before the rail joint was found, 1.4e-4 [−1.0e-4, 3.7e-4] on top of it).
+    Updates ``found`` in place; returns (predictions, gap, reasons)."""
+    reasons = []
+    excess = level.gap ** 2 - level.floor ** 2
+    for k, f in enumerate(found):
+        options = []
+        for s in NESTED.get(f["effect"], ()):
+            if any(x["effect"] == s for x in found) or not _reduces(f["candidate"],
+                                                                     {"effect": s}):
+                continue
+            new = search.fit_in_place([x["candidate"] for x in found], k, s)
+            if new is None or new.get("status") != "ok" or new.get("holdout_predictions") is None:
+                continue
+            g_new = gap_of(held, new["holdout_predictions"], level.signal)
+            z = improvement_z(held, new["holdout_predictions"], preds, level.signal)
+            lost = (max(g_new ** 2, level.floor ** 2) - max(g ** 2, level.floor ** 2)) / excess \
+                if excess > 0 else 0.0
+            if z < t.z_sep or lost < t.sep_min:
+                options.append((g_new, s, new, z, lost))
+        if not options:
+            continue
+        g_new, s, new, z, lost = min(options, key=lambda o: o[0])
+        reasons.append(
+            f"{f['effect']} fitted on top of the other effects found reduces to its special "
+            f"case {s}, which explains the gap as well in its place (held-out gap {g_new:.4g} "
+            f"against {g:.4g}; z = {z:.1f}, {lost:+.1%} of the baseline's excess): the simpler "
+            "effect is preferred")
+        f.update(effect=s, candidate=new, refined=True, general=f["effect"],
+                 confounded_with=[e for e in f["confounded_with"] if e not in (s, f["effect"])])
+        preds, g = new["holdout_predictions"], g_new
+    return preds, g, reasons
 
 
 def _next_step(held, search, found: list, excluded: list, preds, level, t):
@@ -475,6 +523,12 @@ def forward_select(held, base, bd, scored, search: Search | None = None,
                       "candidates": step_scored, "reasons": decision["reasons"],
                       "verdict": decision["verdict"]})
     dropped, drop_reasons = [], []
+    if search is not None and found:
+        preds, g, special = _prefer_special_cases(held, search, found, preds, g, level, t)
+        drop_reasons += special
+        if found[0].get("general") is not None:
+            out.update(verdict=found[0]["effect"], chosen=found[0]["candidate"],
+                       confounded_with=found[0]["confounded_with"])
     if search is not None and len(found) > 1:
         # backward check: every effect after the first must still improve the final model
         # significantly (with the joint refits a later effect can be credited with what
@@ -539,7 +593,7 @@ def forward_select(held, base, bd, scored, search: Search | None = None,
                            for r in s["reasons"]]
     out["reasons"] += drop_reasons
     for f in found:
-        if f["refined"]:
+        if f["refined"] and not f.get("general"):
             out["reasons"].append(
                 f"{f['effect']} fitted again on top of the other effects found (lower held-out "
                 f"gap): " + ", ".join(f"{k} = {v:.4g}" if isinstance(v, float) else f"{k} = {v}"

@@ -121,6 +121,11 @@ class _ModelSearch(Search):
             return None
         return self.ex.map(run_candidate, [found[k]["effect"]], shared=ctx)[0]
 
+    def fit_in_place(self, found, k, effect_id):
+        if effect_id not in self.effects:
+            return None
+        return self.refit([*found[:k], {"effect": effect_id}, *found[k + 1:]], k)
+
     def predict(self, found):
         setup = self.setup_of(found)
         return self.ex.map(_prediction_task, [(setup, i) for i in self.ctx.holdout],
@@ -431,6 +436,7 @@ def build_report(campaign, ctx, bd, scored, decision, thresholds, consistency, r
                          "holdout_after": f["holdout_after"],
                          "confounded_with": f["confounded_with"], "refined": f["refined"],
                          "evidence": f["evidence"],
+                         **({"in_place_of": f["general"]} if f.get("general") else {}),
                          **({"nuisance": c["nuisance"]} if c.get("nuisance") else {}),
                          **({"at_bound": c["at_bound"]} if c.get("at_bound") else {})})
     loc = bd.location()
