@@ -187,3 +187,42 @@ def test_a_small_common_factor_is_left_to_a_fitted_speed_error(seed):
     assert np.max(np.abs(got - (scatter - scatter.mean()))) < 5e-4
     assert np.mean(np.log([q.speed_kmh / v for q, v in zip(refined, recorded)])) \
         == pytest.approx(0.0, abs=1e-12)
+
+
+@pytest.mark.parametrize("seed, bias, taken", [(7, 1.0011, True), (8, 0.997, True),
+                                               (9, 1.009, False)])
+def test_a_detector_bias_within_its_bound_is_taken_into_the_speeds(seed, bias, taken):
+    """``common_bound``: a common factor within a wheel detector's bias (±0.5 %) is taken into
+    the refined speeds with the scatter, each passage's real speed recovered; the delays are
+    the chains' own.  A larger one (0.9 %) is a speed error: the calibration is at a bound,
+    the records stay as measured and the factor is reported as left in them."""
+    from master.diagnosis.timing import DETECTOR_SPEED_BOUND
+    rng = np.random.default_rng(seed)
+    delays = rng.uniform(-5e-3, 5e-3, 4)
+    scatter = rng.uniform(-0.002, 0.002, 5)
+    factors = bias * np.exp(scatter - scatter.mean())
+    recorded = [22.0, 31.0, 40.0, 49.0, 58.0]
+    passages = _campaign(rng, delays, factors, recorded)
+    refined, cal = calibrate_timing(passages, None, _simulate, 4.0,
+                                    common_bound=DETECTOR_SPEED_BOUND)
+    assert not cal.mean_speed_held
+    report = cal.as_dict()
+    if taken:
+        assert cal.applied and cal.at_bound == ()
+        assert cal.common_speed_applied == pytest.approx(bias, rel=2e-4)
+        assert report["common_speed_factor_left_in_data"] == pytest.approx(1.0, abs=1e-12)
+        real = np.array([q.speed_kmh / v for q, v in zip(refined, recorded)])
+        assert np.max(np.abs(np.log(real / factors))) < 2e-4
+        assert np.max(np.abs(np.array(cal.delays_s) - delays)) < 3e-4
+        after = gap_of(refined, [_simulate(None, p) for p in refined])
+        assert after < 0.05 * cal.gap_before
+        # held at the recorded mean (the default) the bias stays as a misfit in the records
+        held_refined, held = calibrate_timing(passages, None, _simulate, 4.0)
+        held_after = gap_of(held_refined, [_simulate(None, p) for p in held_refined])
+        assert held.common_speed_applied == 1.0 and held_after > 3 * after
+    else:
+        assert not cal.applied
+        assert any("common speed factor" in b for b in cal.at_bound)
+        assert cal.common_speed_applied == 1.0
+        assert report["common_speed_factor_left_in_data"] == pytest.approx(bias, rel=2e-3)
+        assert all(np.array_equal(q.measured, p.measured) for p, q in zip(passages, refined))

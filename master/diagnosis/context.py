@@ -131,7 +131,8 @@ class DiagnosisContext:
         return replace(self, setup=setup, baseline={i: np.asarray(y) for i, y in
                                                     predictions.items()})
 
-    def retimed(self, setup: ModelSetup, on_top_of) -> tuple:
+    def retimed(self, setup: ModelSetup, on_top_of, common_bound: float | None = None
+                ) -> tuple:
         """(context, timing report) with the measurement timing calibrated again, against
         ``setup`` — the baseline with the effects ``on_top_of`` (ids) found — instead of
         the baseline alone (:mod:`.timing`, second pass, METHOD.md §1).
@@ -142,6 +143,12 @@ class DiagnosisContext:
         bound); otherwise it has the refined passages and no baseline yet.  The timing
         report is the calibration's with ``pass`` 2, ``fitted_on_top_of`` and the first
         pass's report (``first_pass``).
+
+        ``common_bound`` given: the records' common speed factor, where within it, is taken
+        into the speeds, and no effect is fitted beside the timing (``calibrate_timing``'s
+        ``common_bound``: a detector's bias where no effect explains the records; the
+        effects linearised beside the timing trade with the common speed — independent
+        field10: common 0.9983 with them, 1.0010 without, true 1.0011).
         """
         from .effects import get_effect
         from .models import simulate
@@ -151,13 +158,14 @@ class DiagnosisContext:
         # with an effect on the speed in the model (speed_error) a small common speed factor
         # refines it, so it is left in the records for its refit, not held at 1 (timing.py)
         on_speed = any(get_effect(e, field_only=True).acts_on == "speed" for e in on_top_of)
-        passages, cal = calibrate_timing(self.untimed, setup, simulate, self.f1_hz,
-                                         EffectNuisances.for_setup(setup),
-                                         hold_small_common=not on_speed)
+        nuisances = EffectNuisances.for_setup(setup) if common_bound is None else None
+        passages, cal = calibrate_timing(self.untimed, setup, simulate, self.f1_hz, nuisances,
+                                         hold_small_common=not on_speed,
+                                         common_bound=common_bound)
         report = {**cal.as_dict(), "pass": 2, "fitted_on_top_of": list(on_top_of),
                   "first_pass": self.timing}
         log.info("campaign %s: timing calibration on top of %s %s", self.campaign,
-                 " + ".join(on_top_of), cal.reason)
+                 " + ".join(on_top_of) or "the baseline", cal.reason)
         if not cal.applied:
             return None, report
         return replace(self, passages=passages, baseline={}, discretisation={},

@@ -47,6 +47,7 @@ from .effects import CATALOGUE, get_effect
 from ..fanout import fan_out
 from .gap import gap_of
 from .holdout_bootstrap import holdout_intervals
+from .timing import DETECTOR_SPEED_BOUND
 from .models import simulate
 
 log = logging.getLogger(__name__)
@@ -209,6 +210,8 @@ def diagnose(campaign_dir, out_dir=None, baseline_model: str = "tmo",
                 run = _search(ctx, ex, effects, thresholds)
                 for key in ("baseline_s", "candidates_s", "forward_selection_s"):
                     run["times"][key] += first["times"][key]
+        if _wants_detector_bias_pass(ctx, run["decision"]):
+            ctx, run = _detector_bias_pass(ctx, ex, effects, run, thresholds)
         bd, scored, decision = run["bd"], run["scored"], run["decision"]
         held_p = ctx.held()
         intervals = holdout_intervals(held_p, decision["path_predictions"], bd.floor, ctx.f1_hz)
@@ -300,6 +303,60 @@ def _second_timing_pass(ctx, ex, effects, decision, found=None, first_verdict=No
     retimed.timing = {**report, "first_pass_verdicts": verdicts,
                       "first_pass_verdict": first_verdict}
     return retimed
+
+
+def _wants_detector_bias_pass(ctx, decision) -> bool:
+    """Whether the search on applied timing ended ``unexplained`` without any effect found:
+    the misfit may then be a wheel detector's common speed bias, which the first pass held
+    at the recorded speed."""
+    return (bool(ctx.untimed) and bool(ctx.timing.get("applied"))
+            and decision.get("verdict") == "unexplained" and not decision.get("verdicts"))
+
+
+def _detector_bias_pass(ctx, ex, effects, run, thresholds) -> tuple:
+    """(context, search) after the timing is calibrated again against the baseline with the
+    records' common speed factor taken into the speeds where it is within a wheel
+    detector's bias (:data:`.timing.DETECTOR_SPEED_BOUND`) and no effect fitted beside it
+    (METHOD.md §1, "Detector bias").  Taken only when the baseline's held-out gap on the
+    re-timed records is within rule 2's margin of the floor, gap² ≤ (1 +
+    UNEXPLAINED_MARGIN)·floor² — the misfit that no effect explained was timing —, and then
+    the search runs again on them; otherwise the first search stands and the attempt is
+    reported under ``measurement_timing.detector_bias_pass``."""
+    floor = run["bd"].floor
+    try:
+        retimed, report = ctx.retimed(ctx.setup, [], common_bound=DETECTOR_SPEED_BOUND)
+    except (VbiError, ValueError, ArithmeticError) as exc:
+        log.warning("campaign %s: detector-bias timing pass failed: %s", ctx.campaign, exc)
+        report, retimed = {"applied": False, "failed": True,
+                           "reason": f"failed, the first pass stands: {type(exc).__name__}: "
+                                     f"{exc}"}, None
+    if retimed is not None:
+        held = [retimed.passages[i] for i in retimed.holdout]
+        sims = ex.map(_prediction_task, [(ctx.setup, i) for i in retimed.holdout],
+                      shared=retimed)
+        g = float(gap_of(held, sims))
+        report = {**report, "holdout_gap": g, "floor": floor}
+        bar = (1.0 + thresholds.unexplained_margin) * floor ** 2
+        if g ** 2 > bar:
+            report["reason"] = (f"not taken: on the re-timed records the baseline's held-out "
+                                f"gap {g:.4g} is not within the unexplained margin of the floor "
+                                f"{floor:.4g}: timing is not what no effect explained")
+            retimed = None
+        else:
+            report["reason"] = (f"taken: with the common speed factor "
+                                f"{report['common_speed_factor_applied']:.5g} (a detector's "
+                                f"bias, within ±{DETECTOR_SPEED_BOUND:.1%}) the baseline's "
+                                f"held-out gap is {g:.4g} against the floor {floor:.4g}")
+    log.info("campaign %s: detector-bias timing pass %s", ctx.campaign, report["reason"])
+    if retimed is None:
+        ctx.timing = {**ctx.timing, "detector_bias_pass": {**report, "applied": False}}
+        return ctx, run
+    retimed.timing = {**report, "pass": "detector bias", "first_pass_verdict": "unexplained"}
+    first = run
+    run = _search(retimed, ex, effects, thresholds)
+    for key in ("baseline_s", "candidates_s", "forward_selection_s"):
+        run["times"][key] += first["times"][key]
+    return retimed, run
 
 
 def _search(ctx, ex, effects, thresholds) -> dict:

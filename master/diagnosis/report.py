@@ -159,9 +159,19 @@ def markdown(report: dict) -> str:
                           f"from a first search (verdict `{timing.get('first_pass_verdict')}`)"
                           f"; the search was repeated on the re-timed records. First pass: "
                           f"{timing.get('first_pass', {}).get('reason', '?')}"]
+        elif timing.get("pass") == "detector bias":
+            lines += ["", "Detector-bias pass: the first search found no effect; calibrated "
+                          "again against the baseline with the common speed factor "
+                          f"{timing.get('common_speed_factor_applied', 1.0):.5f} taken into the "
+                          f"speeds ({timing.get('reason', '?')}); the search was repeated on "
+                          "the re-timed records. First pass: "
+                          f"{timing.get('first_pass', {}).get('reason', '?')}"]
         elif isinstance(timing.get("second_pass"), dict):
             lines += ["", "Second pass (against the model with the effects found) not taken: "
                           f"{timing['second_pass'].get('reason', '?')}"]
+        if isinstance(timing.get("detector_bias_pass"), dict):
+            lines += ["", "Detector-bias pass (common speed factor free within a detector's "
+                          f"bias) not taken: {timing['detector_bias_pass'].get('reason', '?')}"]
     if r.get("model", {}).get("damping_law"):
         lines += ["", f"Damping law of the diagnosis model: {r['model']['damping_law']}."]
     conv = r.get("model", {}).get("convergence")

@@ -28,7 +28,10 @@ baseline model (:func:`calibrate_timing`):
   The delays, though, must answer to the model applied, at the recorded mean
   speed: where the common factor is small (within ±:data:`COMMON_REFIT_BOUND`,
   as likely model error as a detector's), delays and speeds are fitted again
-  with the geometric mean held at 1.
+  with the geometric mean held at 1.  Where no catalogue effect explains what the
+  records show, a last calibration may take a common factor within a wheel
+  detector's bias (±:data:`DETECTOR_SPEED_BOUND`) into the speeds as well
+  (``common_bound``; :func:`master.diagnosis.diagnose` says when).
 
 The calibration is *applied* only where timing is a large part of the
 baseline's misfit: when it lowers the baseline's gap² by at least
@@ -67,6 +70,9 @@ SPEED_ITERATIONS = 3
 TIMING_ROUNDS = 4             # joint Gauss–Newton steps per linearisation
 OUTER_ROUNDS = 2              # linearisations (runs at the current speeds)
 COMMON_REFIT_BOUND = 0.02     # |log common speed factor| below which the delays are refitted with it at 1
+# A wheel detector's systematic speed error: a common factor within it may be taken into the
+# timing (``calibrate_timing``'s ``common_bound``) where no catalogue effect explains the misfit
+DETECTOR_SPEED_BOUND = 0.005
 ACCEPT_GAP2_DROP = 1.0 / 3.0  # applied only where timing is a large part of the baseline's misfit
 SPEED_BAND_F1 = 1.5            # the speed fit uses content below this × f1
 
@@ -95,6 +101,7 @@ class TimingCalibration:
     gap_judged: float = math.nan         # ... and the gap after it (with the nuisance effects)
     nuisance_effects: dict = field(default_factory=dict)
     mean_speed_held: bool = False        # delays refitted with the common speed factor at 1
+    common_speed_applied: float = 1.0    # common speed factor taken into the records' speeds
 
     def as_dict(self) -> dict:
         return {
@@ -117,6 +124,7 @@ class TimingCalibration:
                                 else self.gap_judged),
             "nuisance_effects": dict(self.nuisance_effects),
             "mean_speed_held": bool(self.mean_speed_held),
+            "common_speed_factor_applied": float(self.common_speed_applied),
         }
 
 
@@ -203,7 +211,8 @@ def fit_speed_factor(passage, measured, predict, y0, weights, rows, edge_hz) -> 
 
 
 def calibrate_timing(passages, setup, simulate, f1_hz: float, nuisances=None,
-                     hold_small_common: bool = True) -> tuple:
+                     hold_small_common: bool = True, common_bound: float | None = None
+                     ) -> tuple:
     """(passages with refined timing, :class:`TimingCalibration`) of ``passages`` under the
     baseline ``setup``; ``simulate(setup, passage)`` → (C, n) prediction.
 
@@ -222,6 +231,14 @@ def calibrate_timing(passages, setup, simulate, f1_hz: float, nuisances=None,
     a speed error of 0.9399: 0.9389 with a common factor of 1.0010 left to the delays);
     the acceptance rule then judges the model at the common factor too (the ratio's refit
     takes it), while the records keep it.
+
+    ``common_bound`` (a relative bound, e.g. :data:`DETECTOR_SPEED_BOUND`): the common factor
+    is taken into the refined speeds too (the wheel detector's own bias) where
+    |log common| ≤ ``common_bound``, and the first fit stands (no mean-held refit); a larger
+    one puts the calibration at a bound (not applied).  For records whose misfit no effect
+    explains: with the speeds' mean held at the recorded one, a detector's bias of 0.1 %
+    leaves residuals of 15–30 % in a 30 m span's second mode, which the delays cannot absorb
+    (independent field10, a campaign without any effect).
 
     ``nuisances`` (optional, :class:`master.diagnosis.timing_nuisances.EffectNuisances`):
     effects linearised about ``setup`` — ``names`` and ``columns(passage, prediction)`` →
@@ -264,7 +281,7 @@ def calibrate_timing(passages, setup, simulate, f1_hz: float, nuisances=None,
     logs, delays, coef, fitted, derivatives = _refine(passages, predictors, weights, cols,
                                                       logs, coef_alone, runs, zero_mean=False)
     common = float(np.mean(logs))
-    refitted = hold_small_common and abs(common) <= COMMON_REFIT_BOUND
+    refitted = common_bound is None and hold_small_common and abs(common) <= COMMON_REFIT_BOUND
     if refitted:
         # the common factor is removed from the model applied, and one this small is as
         # likely model error as a speed error: the delays fitted beside it would answer
@@ -281,14 +298,22 @@ def calibrate_timing(passages, setup, simulate, f1_hz: float, nuisances=None,
                 if abs(d) > MAX_SPEED_DEVIATION]
     at_bound += [f"delay of {s}.{q}" for (s, q), d in zip(passages[0].channels, delays)
                  if abs(d) >= MAX_DELAY_S - 0.5 * DELAY_RESOLUTION_S]
-    refined = [replace(p, measured=_advance(p, delays), speed_kmh=p.speed_kmh * math.exp(d))
+    taken = 0.0
+    if common_bound is not None:
+        if abs(common) <= math.log1p(common_bound):
+            taken = common
+        else:
+            at_bound.append(f"common speed factor {math.exp(common):.5g} (beyond "
+                            f"±{common_bound:.2%})")
+    refined = [replace(p, measured=_advance(p, delays),
+                       speed_kmh=p.speed_kmh * math.exp(d + taken))
                for p, d in zip(passages, deviation)]
     # the baseline at the refined speeds, linear in the small deviation (report only)
     # (with the effects fitted beside the timing: the acceptance rule's; without: the
     # baseline's, what the search starts from)
     # on top of a speed_error (not hold_small_common) the common factor left in the records
     # is the ratio's to take when it is fitted again: judged as taken, not as a misfit
-    judged = deviation if hold_small_common else deviation + common
+    judged = deviation if hold_small_common and common_bound is None else deviation + common
     at_refined = [y + (d - s) * dy for y, d, s, dy in zip(fitted, judged, logs, derivatives)]
     gap_judged = float(gap_of(refined, at_refined))
     gap_after = gap_judged if cols is None else \
@@ -307,18 +332,19 @@ def calibrate_timing(passages, setup, simulate, f1_hz: float, nuisances=None,
                                      f"{ACCEPT_GAP2_DROP:.0%})")
                   + ": timing is not a large part of the misfit, the records are used as measured")
         refined = list(passages)
+        taken = 0.0
     calibration = TimingCalibration(
         applied=applied, reason=reason,
         channels=tuple(passages[0].channels), delays_s=tuple(float(d) for d in delays),
         passages=tuple(p.id for p in passages),
         recorded_speeds_kmh=tuple(float(p.speed_kmh) for p in passages),
         speed_factors=tuple(float(math.exp(d)) for d in deviation),
-        common_speed_factor=float(math.exp(left_in_data)), gap_before=gap_before,
+        common_speed_factor=float(math.exp(left_in_data - taken)), gap_before=gap_before,
         gap_after=gap_after, at_bound=tuple(at_bound),
         gap_reference=gap_reference, gap_judged=gap_judged,
         nuisance_effects=({} if cols is None else
                           {n: float(c) for n, c in zip(nuisances.names, coef)}),
-        mean_speed_held=refitted)
+        mean_speed_held=refitted, common_speed_applied=float(math.exp(taken)))
     log.info("timing calibration %s", reason)
     return refined, calibration
 
