@@ -15,37 +15,16 @@ from master.diagnosis.context import build_context
 from master.diagnosis.decide import Thresholds
 from master.diagnosis.diagnose import _detector_bias_pass, _search, _wants_detector_bias_pass
 from master.diagnosis.effects import apply_effect
-from master.diagnosis.model_setup import passage_scenario
-from master.diagnosis.timing import delayed
-from master.reference.monolithic import run_monolithic
-from test_diagnosis_channels import Record
-from test_timing_second_pass import CHANNELS, DELAYS_S, SPEEDS_KMH, _base, _serial
+from test_timing_second_pass import SPEEDS_KMH, _base, _records, _serial
 
 SCATTER = np.array([0.0002, -0.0004, 0.0007])     # each passage's own speed error
-
-
-def _records(truth, common, seed, lead_s=1.0, tail_s=2.0):
-    rng = np.random.default_rng(seed)
-    h = truth.time_step_s
-    out = []
-    for k, (v, s) in enumerate(zip(SPEEDS_KMH, SCATTER)):
-        end = (truth.bridge.span_m + truth.train.axle_base_m()) / (v / 3.6) + tail_s
-        res = run_monolithic(passage_scenario(truth, v * common * (1 + s), -lead_s, end),
-                             progress=False)
-        n = int(np.floor((end + lead_s) / h + 1e-9)) + 1
-        index = {"mid": 0, "q1": 1}
-        rows = np.array([res.sensor_signals(q)[index[sid], :n] for sid, q in CHANNELS])
-        rows = np.array([delayed(r, d, h) for r, d in zip(rows, DELAYS_S)])
-        sigma = np.array([2e-5 if q == "displacement" else 0.01 for _, q in CHANNELS])[:, None]
-        out.append(Record(f"p{k + 1:02d}", v, None, -lead_s + h * np.arange(n),
-                          rows + sigma * rng.normal(size=rows.shape), CHANNELS))
-    return out
 
 
 def _first_search(truth_effect, common, effects, seed=31):
     base, sensors = _base()
     truth = base if truth_effect is None else apply_effect(base, *truth_effect)
-    ctx = build_context("detector-bias", base, sensors, _records(truth, common, seed),
+    ctx = build_context("detector-bias", base, sensors,
+                        _records(truth, seed, real_speed_factors=common * (1 + SCATTER)),
                         converge=False)
     ex = _serial()
     try:

@@ -34,13 +34,16 @@ def _base():
     return setup, sensors
 
 
-def _records(truth, seed, lead_s=1.0, tail_s=2.0):
+def _records(truth, seed, lead_s=1.0, tail_s=2.0, real_speed_factors=None):
+    """Records of ``truth`` at SPEEDS_KMH × ``real_speed_factors`` (default 1), recorded at
+    SPEEDS_KMH, each channel delayed by DELAYS_S, with white noise."""
     rng = np.random.default_rng(seed)
     h = truth.time_step_s
+    factors = np.ones(len(SPEEDS_KMH)) if real_speed_factors is None else real_speed_factors
     out = []
-    for k, v in enumerate(SPEEDS_KMH):
+    for k, (v, f) in enumerate(zip(SPEEDS_KMH, factors)):
         end = (truth.bridge.span_m + truth.train.axle_base_m()) / (v / 3.6) + tail_s
-        res = run_monolithic(passage_scenario(truth, v, -lead_s, end), progress=False)
+        res = run_monolithic(passage_scenario(truth, v * f, -lead_s, end), progress=False)
         n = int(np.floor((end + lead_s) / h + 1e-9)) + 1
         index = {"mid": 0, "q1": 1}
         rows = np.array([res.sensor_signals(q)[index[s], :n] for s, q in CHANNELS])
