@@ -91,6 +91,18 @@ def test_no_effect_gives_no_verdict(tmp_path):
     from master.diagnosis.report import markdown
     assert "timing is taken as exact" in markdown(report)
     assert report["gap"]["holdout_after"] == report["gap"]["holdout_before"]
+    # gap² is 1.42 floor²: above rule 1's margin, so the candidates were fitted (rule 2: none)
+    ratio2 = (report["gap"]["holdout_before"] / report["noise_floor"]["holdout"]) ** 2
+    assert 1.25 < ratio2 < 2.0
+    assert [c["effect"] for c in report["candidates"]] and "None fitted" not in markdown(report)
+    # with a wider none margin the baseline is at the floor: no candidate is fitted, rule 1
+    # decides whatever they would do
+    from master.diagnosis.decide import Thresholds
+    wide = diagnose(folder, None, scheduler="serial", candidates=["entry_step", "damping"],
+                    check_fmus=False, timing=False, thresholds=Thresholds(none_margin=0.5))
+    assert wide["verdict"] == "none" and wide["candidates"] == []
+    assert wide["runtime"]["candidates_s"] < 1.0 and "None fitted" in markdown(wide)
+    assert wide["gap"]["holdout_before"] == report["gap"]["holdout_before"]
 
 
 def test_column_responses_superpose_exactly():

@@ -42,10 +42,10 @@ from ..errors import VbiError
 from .calibrate import NotApplicable
 from .campaign import read_campaign, train_table
 from .context import prepare_context
-from .decide import Search, Thresholds, forward_select, score_candidates
+from .decide import Level, Search, Thresholds, forward_select, score_step
 from .effects import CATALOGUE, get_effect
 from ..fanout import fan_out
-from .gap import gap_of
+from .gap import breakdown, gap_of
 from .holdout_bootstrap import holdout_intervals
 from .timing import DETECTOR_SPEED_BOUND
 from .models import simulate
@@ -376,12 +376,15 @@ def _search(ctx, ex, effects, thresholds) -> dict:
     for k, i in enumerate(held):
         ctx.discretisation[i] = (4.0 / 3.0) * (sims[i] - sims[n + k])
     t_base = time.perf_counter() - t0
-    results = ex.map(run_candidate, effects, shared=ctx)
-    t_cand = time.perf_counter() - t0 - t_base
     held_p = ctx.held()
     base = [ctx.baseline[i] for i in held]
     disc = [ctx.discretisation[i] for i in held]
-    bd, scored = score_candidates(held_p, base, disc, results, ctx.bands, ctx.lowpass_hz)
+    bd = breakdown(held_p, base, ctx.bands, ctx.lowpass_hz, extra_floor=disc)
+    # a baseline at the floor is `none` whatever the candidates (rule 1): none is fitted
+    at_floor = bd.gap ** 2 <= (1.0 + thresholds.none_margin) * bd.floor ** 2
+    results = [] if at_floor else ex.map(run_candidate, effects, shared=ctx)
+    t_cand = time.perf_counter() - t0 - t_base
+    scored = score_step(held_p, base, Level(bd.gap, bd.floor, bd.signal), results)
     decision = forward_select(held_p, base, bd, scored, _ModelSearch(ctx, ex, effects),
                               thresholds)
     t_sel = time.perf_counter() - t0 - t_base - t_cand

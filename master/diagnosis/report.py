@@ -110,7 +110,10 @@ def markdown(report: dict) -> str:
             lines += [f"Intervals of the gaps, shrink and shares: {gap['interval_method']}; "
                       "parameter intervals: from each fit.", ""]
     lines += ["## Why", ""] + [f"- {reason}" for reason in r["decision"]["reasons"]] + [""]
-    lines += ["## Candidates (held-out scores, best first)", ""] + _candidate_table(r["candidates"])
+    lines += ["## Candidates (held-out scores, best first)", ""]
+    lines += (_candidate_table(r["candidates"]) if r["candidates"] else
+              ["None fitted: the baseline's held-out gap is at the floor (rule 1), so no effect "
+               "could be credited with a part of it."])
     if r.get("left_out"):
         lines += ["", "Left out (this campaign cannot show them, whatever the records):", ""]
         lines += [f"- `{x['effect']}`: {x['reason']}" for x in r["left_out"]]
