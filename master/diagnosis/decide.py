@@ -48,7 +48,9 @@ The most promising candidates of a step are also scored with the earlier
 effects fitted again on top of them (kept where that lowers the held-out
 gap or leaves it at the floor), and a later effect that no longer improves
 the final model significantly, or removes less than SHARE_MIN of the
-baseline's excess in it, is dropped.  When no single effect qualifies, the best
+baseline's excess in it, is dropped; a general effect whose final refit reduces to one of
+its special cases gives way to it where the two are not clearly separated (rule 4 again,
+after the refits).  When no single effect qualifies, the best
 significant one (explaining at least PART_MIN) may start the search: a second
 effect on top of it must pass the step's guards with PART_MIN in place of
 EXPLAINED_MIN, and the pair is accepted when together the two remove at least
