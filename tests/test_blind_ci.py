@@ -183,11 +183,17 @@ def test_only_selects_cases_of_the_draw_and_refuses_others(tmp_path):
     assert not any(tmp_path.iterdir())
 
 
-@pytest.mark.parametrize("second_pass_applied", [True, False])
-def test_the_oracle_is_timed_as_the_report_was(monkeypatch, second_pass_applied):
-    """Where the report's timing was calibrated again on top of the effects found, the
-    oracle's records are retimed on top of the true effects (else the diagnosis is credited
-    with its better timing); where it was not, the first pass's records are the oracle's."""
+@pytest.mark.parametrize("timing, retimed", [
+    ({"pass": 2, "applied": True}, True),                          # the second pass taken
+    ({"pass": 1, "applied": True, "second_pass": {"applied": True}}, True),   # refused: gain
+    ({"pass": 1, "applied": True, "second_pass": {"applied": False}}, False),
+    ({"pass": 1, "applied": True}, False),                         # never tried
+])
+def test_the_oracle_is_timed_as_the_report_was(monkeypatch, timing, retimed):
+    """Where the report's timing was calibrated again on top of the effects found (the
+    second pass taken, or calibrated and refused only for gaining too little), the oracle's
+    records are retimed on top of the true effects (else the diagnosis is credited with its
+    better timing); where it was not, the first pass's records are the oracle's."""
     import master.diagnosis.blind as blind
     from test_diagnosis_channels import _setup
     base, _ = _setup("KO30", "R")
@@ -214,10 +220,9 @@ def test_the_oracle_is_timed_as_the_report_was(monkeypatch, second_pass_applied)
     answer = {"effects": [{"effect": "entry_step", "parameters": {"height_m": 0.0065},
                            "in_catalogue": True}],
               "hidden": {"effects": [{"effect": "entry_step", "ramp_m": 0.24, "start_m": -0.16}]}}
-    report = {"model": {"time_step_s": 0.001, "measurement_timing": {
-        "applied": True, "second_pass": {"applied": second_pass_applied}}}}
+    report = {"model": {"time_step_s": 0.001, "measurement_timing": timing}}
     shrink = blind.oracle_shrink_field(Path("x"), answer, "tmo", report)
-    if second_pass_applied:
+    if retimed:
         assert retimed_on == [((("entry_step", {"height_m": 0.0065, "ramp_m": 0.24,
                                                  "x_m": pytest.approx(-0.04)}),),
                                ["entry_step"])]

@@ -486,8 +486,11 @@ def oracle_shrink_field(folder: Path, answer: dict, baseline_model: str, report:
         effect = CATALOGUE[e["effect"]]
         params = _model_parameters(e["effect"], e["parameters"], answer["hidden"], answer, setup)
         setup = effect.apply(setup, effect.in_linear_model(params), check_range=False)
-    second = ((model.get("measurement_timing") or {}).get("second_pass") or {})
-    if second.get("applied") and ctx.untimed:
+    timing = model.get("measurement_timing") or {}
+    # taken (the report's timing is the second pass's) or calibrated and refused only for
+    # gaining too little over the first: the oracle is retimed on top of the true effects
+    retime = timing.get("pass") == 2 or bool((timing.get("second_pass") or {}).get("applied"))
+    if retime and ctx.untimed:
         again, _ = ctx.retimed(setup, [e["effect"] for e in inside])
         if again is not None:
             ctx = again
