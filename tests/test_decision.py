@@ -508,3 +508,33 @@ def test_a_general_effect_whose_refit_reduces_is_replaced_by_its_special_case(
     assert out["holdout_after"] == pytest.approx(gap_of(held, out["final_predictions"],
                                                         bd.signal))
     _check_shares(out)
+
+
+def test_a_candidate_whose_interval_holds_the_models_value_is_no_verdict(tmp_path, filtered):
+    """A damping fit whose ratio interval holds the model's own ratio removes what its
+    damping-law nuisance removed (independent field02, a campaign without any effect): it
+    does not qualify, and the next qualifying candidate is the verdict."""
+    from master.diagnosis.effects import CATALOGUE
+    from master.diagnosis.synth import base_setup
+    setup = base_setup("KO30", "RS", "tmo")
+    ratio = setup.bridge.damping_ratio
+    damping = CATALOGUE["damping"]
+    assert damping.holds_baseline({"ratio": ratio}, {"ratio": [0.97 * ratio, 1.02 * ratio]},
+                                  setup)
+    assert not damping.holds_baseline({"ratio": 1.6 * ratio},
+                                      {"ratio": [1.5 * ratio, 1.7 * ratio]}, setup)
+    assert not damping.holds_baseline({"ratio": ratio}, {}, setup)
+    assert not CATALOGUE["payload"].holds_baseline({"mass_per_car_kg": 0.0}, {}, setup)
+    ctx = _campaign(tmp_path / "held", {"payload": 1.0}, seed=5)
+    held = ctx.held()
+    base = [np.zeros_like(p.measured) for p in held]
+    search = FakeSearch(ctx, filtered, [])
+    best = dict(search.candidate("payload", 1.0), holds_baseline=True)
+    second = search.candidate("payload", 0.9)
+    second["effect"] = "bridge_stiffness"
+    bd, scored = score_candidates(held, base, base, [best, second], ctx.bands, ctx.lowpass_hz)
+    out = decide(held, base, bd, scored)
+    assert out["verdict"] == "bridge_stiffness"
+    flagged = dict(second, holds_baseline=True)
+    bd, scored = score_candidates(held, base, base, [best, flagged], ctx.bands, ctx.lowpass_hz)
+    assert decide(held, base, bd, scored)["verdict"] == "unexplained"

@@ -16,7 +16,9 @@ One step (:func:`decide`):
 1. ``none`` when before² ≤ (1 + NONE_MARGIN)·floor²: the gap is at the
    level of sensor noise and model discretisation.
 2. A candidate *qualifies* when z ≥ Z_MIN, explained ≥ EXPLAINED_MIN,
-   shrink > 0 and it makes no channel significantly worse (per-channel
+   shrink > 0, its parameter's interval excludes the model's own value
+   (``holds_baseline``: else its nuisances did the work) and it makes no channel
+   significantly worse (per-channel
    z ≥ −Z_WORSE): an effect that fixes the acceleration at the price of the
    displacement (or the reverse) is not the effect at work.  A channel left
    fitted within GAIN_TOLERANCE_REL of its measured energy's amplitude (its
@@ -214,7 +216,8 @@ def decide(held, base, bd, scored, thresholds: Thresholds = Thresholds()) -> dic
         return out
     ok = [c for c in scored if c["holdout_after"] is not None]
     qualifying = [c for c in ok if c["z"] >= t.z_min and c["explained"] >= t.explained_min
-                  and c["shrink"] > 0 and not spoils_a_channel(c, t)]
+                  and c["shrink"] > 0 and not spoils_a_channel(c, t)
+                  and not c.get("holds_baseline")]
     if not qualifying:
         best = ok[0] if ok else None
         if before ** 2 <= (1.0 + t.unexplained_margin) * floor ** 2:
@@ -460,6 +463,7 @@ def forward_select(held, base, bd, scored, search: Search | None = None,
         # of it, explain the excess together (each step's guards, a higher bar together)?
         starts = [c for c in scored if c["holdout_after"] is not None and c["shrink"] > 0
                   and c["z"] >= t.z_min and not spoils_a_channel(c, t)
+                  and not c.get("holds_baseline")
                   and c["explained"] >= t.part_min][:1]
         for c0 in starts:
             lvl = Level(c0["holdout_after"], level.floor, level.signal)

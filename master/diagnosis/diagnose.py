@@ -148,6 +148,8 @@ def run_candidate(ctx, effect_id: str) -> dict:
         at_bound = CATALOGUE[effect_id].at_bounds(fit.parameters)
         if at_bound:
             out["at_bound"] = at_bound
+        if CATALOGUE[effect_id].holds_baseline(fit.parameters, fit.intervals, ctx.setup):
+            out["holds_baseline"] = True
     except NotApplicable as exc:
         out.update(status="not_applicable", reason=str(exc))
     except Exception as exc:  # reported, never dropped: the diagnosis goes on
@@ -412,7 +414,7 @@ def _candidate_entry(c: dict) -> dict:
              "explained": c["explained"], "calibration_gap": c.get("calibration_gap"),
              "simulations": c.get("simulations"), "wall_time_s": c.get("wall_time_s")}
     for key in ("error", "reason", "notes", "z_vs_best", "z_channels", "residual_rel_channels",
-                "at_bound"):
+                "at_bound", "holds_baseline"):
         if key in c:
             entry[key] = c[key]
     if c.get("nuisance"):

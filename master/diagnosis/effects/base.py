@@ -107,6 +107,13 @@ class Effect(ABC):
         the simpler one.  An effect whose special case is a parameter value overrides it."""
         return simple in self.special_cases
 
+    def holds_baseline(self, parameters: dict, intervals: dict, setup) -> bool:
+        """Whether a fit is consistent with the diagnosing model's own value of this effect's
+        parameter (its 90 % interval holds it), so that what it removes comes from its
+        nuisances, not from the effect.  By default never (an effect whose parameter's
+        baseline value lies outside its range, or that says nothing of it)."""
+        return False
+
     def at_bounds(self, params: dict) -> list[str]:
         """Names of the calibrated parameters in ``params`` that sit at an end of their
         physical range (within :data:`AT_BOUND_UNIT` of it on the range's unit scale): the
