@@ -524,7 +524,21 @@ def test_a_candidate_whose_interval_holds_the_models_value_is_no_verdict(tmp_pat
     assert not damping.holds_baseline({"ratio": 1.6 * ratio},
                                       {"ratio": [1.5 * ratio, 1.7 * ratio]}, setup)
     assert not damping.holds_baseline({"ratio": ratio}, {}, setup)
+    # the same rule for every effect with a value that leaves the model as it is
+    stiffness = CATALOGUE["bridge_stiffness"]
+    assert stiffness.holds_baseline({"factor": 1.001}, {"factor": [0.998, 1.004]}, setup)
+    assert not stiffness.holds_baseline({"factor": 0.89}, {"factor": [0.888, 0.891]}, setup)
+    temperature = CATALOGUE["temperature_stiffness"]
+    assert not temperature.holds_baseline(      # a trend with temperature is an effect
+        {}, {"factor_at_20c": [0.99, 1.01], "per_degree": [-8e-3, -4e-3]}, setup)
+    assert temperature.holds_baseline(
+        {}, {"factor_at_20c": [0.99, 1.01], "per_degree": [-1e-4, 2e-4]}, setup)
+    assert CATALOGUE["payload"].holds_baseline({}, {"mass_per_car_kg": [-80.0, 120.0]}, setup)
     assert not CATALOGUE["payload"].holds_baseline({"mass_per_car_kg": 0.0}, {}, setup)
+    assert CATALOGUE["entry_step"].holds_baseline({}, {"height_m": [-1e-4, 1e-4]}, setup)
+    assert not CATALOGUE["rail_joint"].holds_baseline(
+        {}, {"x_m": [13.6, 13.7], "depth_m": [4.6e-3, 5.3e-3]}, setup)
+    assert not CATALOGUE["track_irregularity"].holds_baseline({}, {"rms_m": [2e-4, 3e-4]}, setup)
     ctx = _campaign(tmp_path / "held", {"payload": 1.0}, seed=5)
     held = ctx.held()
     base = [np.zeros_like(p.measured) for p in held]

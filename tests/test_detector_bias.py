@@ -13,7 +13,8 @@ import pytest
 
 from master.diagnosis.context import build_context
 from master.diagnosis.decide import Thresholds
-from master.diagnosis.diagnose import _detector_bias_pass, _search, _wants_detector_bias_pass
+from master.diagnosis.diagnose import (_detector_bias_pass, _search, _search_again,
+                                       _wants_detector_bias_pass)
 from master.diagnosis.effects import apply_effect
 from test_timing_second_pass import SPEEDS_KMH, _base, _records, _serial
 
@@ -32,7 +33,9 @@ def _first_search(truth_effect, common, effects, seed=31):
         assert ctx.timing["applied"], ctx.timing["reason"]
         assert run["decision"]["verdict"] == "unexplained" and not run["decision"]["verdicts"]
         assert _wants_detector_bias_pass(ctx, run["decision"])
-        ctx2, run2 = _detector_bias_pass(ctx, ex, effects, run, Thresholds())
+        retimed = _detector_bias_pass(ctx, ex, run["bd"].floor, Thresholds())
+        ctx2, run2 = ((ctx, run) if retimed is None else
+                      (retimed, _search_again(retimed, ex, effects, Thresholds(), run)))
     finally:
         ex.close()
     return ctx, run, ctx2, run2

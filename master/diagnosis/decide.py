@@ -118,6 +118,14 @@ class Thresholds:
             raise ValueError(f"Thresholds.max_effects = {self.max_effects!r} must be an "
                              "integer ≥ 1")
 
+    def floor_gap2(self, floor: float) -> float:
+        """Rule 1's bar on gap²: (1 + none_margin)·floor²."""
+        return (1.0 + self.none_margin) * floor ** 2
+
+    def at_floor(self, gap: float, floor: float) -> bool:
+        """Rule 1: a held-out ``gap`` this close to the ``floor`` is noise and discretisation."""
+        return gap ** 2 <= self.floor_gap2(floor)
+
     def as_dict(self) -> dict:
         return dict(none_margin=self.none_margin, unexplained_margin=self.unexplained_margin,
                     z_min=self.z_min,
@@ -209,7 +217,7 @@ def decide(held, base, bd, scored, thresholds: Thresholds = Thresholds()) -> dic
     out = {"verdict": None, "confounded_with": [], "reasons": [], "chosen": None,
            "excluded": [], "floor": floor, "before": before,
            "gap_to_floor_ratio": before / floor if floor > 0 else math.inf}
-    if before ** 2 <= (1.0 + t.none_margin) * floor ** 2:
+    if t.at_floor(before, floor):
         out["verdict"] = "none"
         out["reasons"].append(f"held-out gap {before:.4g} is within the noise/discretisation "
                               f"floor {floor:.4g} (margin {t.none_margin:g} on gap²)")
@@ -404,7 +412,7 @@ def _next_step(held, search, found: list, excluded: list, preds, level, t):
     for c in promising:
         news, q, g_new, rec = _sweep(held, level.signal, search, list(found) + [c],
                                      c["holdout_after"], range(len(found)),
-                                     (1.0 + t.none_margin) * level.floor ** 2)
+                                     t.floor_gap2(level.floor))
         refits += rec
         if any(n is not None for n in news[:-1]):
             joint.append({**c, "holdout_predictions": q, "joint_refits": news[:-1],
@@ -467,7 +475,7 @@ def forward_select(held, base, bd, scored, search: Search | None = None,
                   and c["explained"] >= t.part_min][:1]
         for c0 in starts:
             lvl = Level(c0["holdout_after"], level.floor, level.signal)
-            if lvl.gap ** 2 <= (1.0 + t.none_margin) * level.floor ** 2:
+            if t.at_floor(lvl.gap, level.floor):
                 continue
             # the second of a pair needs what the first needed (z, no channel worse, at
             # least PART_MIN of what is left); the pair together needs PAIR_EXPLAINED_MIN
@@ -510,12 +518,12 @@ def forward_select(held, base, bd, scored, search: Search | None = None,
             # the newest was fitted on top of the earlier effects before they were refitted
             news, q, g_new, rec = _sweep(held, level.signal, search,
                                          [f["candidate"] for f in found], g, [len(found) - 1],
-                                         (1.0 + t.none_margin) * level.floor ** 2)
+                                         t.floor_gap2(level.floor))
             refits += rec
             if news[-1] is not None:
                 found[-1]["candidate"], found[-1]["refined"] = news[-1], True
                 preds, g = q, g_new
-        if len(found) >= t.max_effects or g ** 2 <= (1.0 + t.none_margin) * level.floor ** 2:
+        if len(found) >= t.max_effects or t.at_floor(g, level.floor):
             break
         step_level = Level(g, level.floor, level.signal)
         if pending is not None:

@@ -207,13 +207,11 @@ def diagnose(campaign_dir, out_dir=None, baseline_model: str = "tmo",
             retimed = _second_timing_pass(ctx, ex, effects, run["decision"], found,
                                           first_verdict)
             if retimed is not None:
-                first = run
-                ctx = retimed
-                run = _search(ctx, ex, effects, thresholds)
-                for key in ("baseline_s", "candidates_s", "forward_selection_s"):
-                    run["times"][key] += first["times"][key]
+                ctx, run = retimed, _search_again(retimed, ex, effects, thresholds, run)
         if _wants_detector_bias_pass(ctx, run["decision"]):
-            ctx, run = _detector_bias_pass(ctx, ex, effects, run, thresholds)
+            retimed = _detector_bias_pass(ctx, ex, run["bd"].floor, thresholds)
+            if retimed is not None:
+                ctx, run = retimed, _search_again(retimed, ex, effects, thresholds, run)
         bd, scored, decision = run["bd"], run["scored"], run["decision"]
         held_p = ctx.held()
         intervals = holdout_intervals(held_p, decision["path_predictions"], bd.floor, ctx.f1_hz)
@@ -315,16 +313,15 @@ def _wants_detector_bias_pass(ctx, decision) -> bool:
             and decision.get("verdict") == "unexplained" and not decision.get("verdicts"))
 
 
-def _detector_bias_pass(ctx, ex, effects, run, thresholds) -> tuple:
-    """(context, search) after the timing is calibrated again against the baseline with the
-    records' common speed factor taken into the speeds where it is within a wheel
-    detector's bias (:data:`.timing.DETECTOR_SPEED_BOUND`) and no effect fitted beside it
-    (METHOD.md §1, "Detector bias").  Taken only when the baseline's held-out gap on the
-    re-timed records is within rule 2's margin of the floor, gap² ≤ (1 +
-    UNEXPLAINED_MARGIN)·floor² — the misfit that no effect explained was timing —, and then
-    the search runs again on them; otherwise the first search stands and the attempt is
-    reported under ``measurement_timing.detector_bias_pass``."""
-    floor = run["bd"].floor
+def _detector_bias_pass(ctx, ex, floor: float, thresholds):
+    """The context with the timing calibrated again against the baseline, the records'
+    common speed factor taken into the speeds where it is within a wheel detector's bias
+    (:data:`.timing.DETECTOR_SPEED_BOUND`) and no effect fitted beside it (METHOD.md §1,
+    "Detector bias"), or None.  Taken only when the baseline's held-out gap on the re-timed
+    records is within rule 2's margin of the first search's ``floor``, gap² ≤ (1 +
+    UNEXPLAINED_MARGIN)·floor² — the misfit that no effect explained was timing —;
+    otherwise the first search stands and the attempt goes to ``ctx.timing`` under
+    ``detector_bias_pass``."""
     try:
         retimed, report = ctx.retimed(ctx.setup, [], common_bound=DETECTOR_SPEED_BOUND)
     except (VbiError, ValueError, ArithmeticError) as exc:
@@ -352,13 +349,17 @@ def _detector_bias_pass(ctx, ex, effects, run, thresholds) -> tuple:
     log.info("campaign %s: detector-bias timing pass %s", ctx.campaign, report["reason"])
     if retimed is None:
         ctx.timing = {**ctx.timing, "detector_bias_pass": {**report, "applied": False}}
-        return ctx, run
+        return None
     retimed.timing = {**report, "pass": "detector bias", "first_pass_verdict": "unexplained"}
-    first = run
-    run = _search(retimed, ex, effects, thresholds)
+    return retimed
+
+
+def _search_again(ctx, ex, effects, thresholds, first) -> dict:
+    """:func:`_search` on re-timed ``ctx``, its times including the ``first`` search's."""
+    run = _search(ctx, ex, effects, thresholds)
     for key in ("baseline_s", "candidates_s", "forward_selection_s"):
         run["times"][key] += first["times"][key]
-    return retimed, run
+    return run
 
 
 def _search(ctx, ex, effects, thresholds) -> dict:
@@ -383,7 +384,7 @@ def _search(ctx, ex, effects, thresholds) -> dict:
     disc = [ctx.discretisation[i] for i in held]
     bd = breakdown(held_p, base, ctx.bands, ctx.lowpass_hz, extra_floor=disc)
     # a baseline at the floor is `none` whatever the candidates (rule 1): none is fitted
-    at_floor = bd.gap ** 2 <= (1.0 + thresholds.none_margin) * bd.floor ** 2
+    at_floor = thresholds.at_floor(bd.gap, bd.floor)
     results = [] if at_floor else ex.map(run_candidate, effects, shared=ctx)
     t_cand = time.perf_counter() - t0 - t_base
     scored = score_step(held_p, base, Level(bd.gap, bd.floor, bd.signal), results)

@@ -107,12 +107,24 @@ class Effect(ABC):
         the simpler one.  An effect whose special case is a parameter value overrides it."""
         return simple in self.special_cases
 
+    def baseline_values(self, setup) -> dict:
+        """The parameter values at which this effect leaves ``setup`` as it is (the
+        diagnosing model's own), by name; empty where there is none in the range (an
+        irregularity's rms starts at 0.2 mm, a model choice has no value)."""
+        return {}
+
     def holds_baseline(self, parameters: dict, intervals: dict, setup) -> bool:
-        """Whether a fit is consistent with the diagnosing model's own value of this effect's
-        parameter (its 90 % interval holds it), so that what it removes comes from its
-        nuisances, not from the effect.  By default never (an effect whose parameter's
-        baseline value lies outside its range, or that says nothing of it)."""
-        return False
+        """Whether a fit is consistent with the diagnosing model itself: every parameter
+        with a :meth:`baseline_values` entry has a 90 % interval holding it.  What such a
+        fit removes came from its nuisances (a damping law's upper frequency), not from
+        the effect (independent field02, no effect: damping 0.01165 [0.01138, 0.01193]
+        against the model's 0.0117, upper frequency 37.5 Hz, 126 % of the excess
+        "explained")."""
+        values = self.baseline_values(setup)
+        ivs = intervals or {}
+        if not values or any(ivs.get(n) is None or None in tuple(ivs[n]) for n in values):
+            return False
+        return all(ivs[n][0] <= v <= ivs[n][1] for n, v in values.items())
 
     def at_bounds(self, params: dict) -> list[str]:
         """Names of the calibrated parameters in ``params`` that sit at an end of their
@@ -267,6 +279,9 @@ class FactorEffect(Effect):
 
     field: ClassVar[str]
     on_bridge: ClassVar[bool] = False
+
+    def baseline_values(self, setup):
+        return {self.parameters[0].name: 1.0}
 
     def modify(self, setup, params, check_range):
         factor = self.number(params, self.parameters[0].name, check_range)

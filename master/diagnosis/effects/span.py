@@ -90,15 +90,8 @@ class DampingEffect(Effect):
             setup = with_upper_damping_hz(setup, float(upper))
         return self.apply(setup, parameters)
 
-    def holds_baseline(self, parameters, intervals, setup):
-        """The ratio's 90 % interval holds the model's own ratio: the damping law's upper
-        frequency (a nuisance) did the work, which is model form, not a damping change
-        (independent field02, no effect: ratio 0.01165 [0.01138, 0.01193] with the model's
-        0.0117, upper frequency 37.5 Hz, 126 % of the excess "explained")."""
-        iv = (intervals or {}).get("ratio")
-        if iv is None or any(v is None for v in iv):
-            return False
-        return iv[0] <= setup.bridge.damping_ratio <= iv[1]
+    def baseline_values(self, setup):
+        return {"ratio": setup.bridge.damping_ratio}
 
     def fit(self, ctx) -> CandidateFit:
         bridge = ctx.setup.bridge
@@ -220,6 +213,9 @@ class TemperatureStiffnessEffect(Effect):
     main_parameter = "per_degree"
     error_origin = 0.0
     special_cases = ("bridge_stiffness",)     # per_degree = 0
+
+    def baseline_values(self, setup):
+        return {"factor_at_20c": 1.0, "per_degree": 0.0}
 
     def reduces_to(self, simple, parameters, intervals):
         """``bridge_stiffness`` where the 90 % interval of ``per_degree`` holds 0 (without

@@ -190,6 +190,9 @@ class EntryStepEffect(RailProfileEffect):
                                  "rail on the span minus rail on the approach, downward"),)
     part_types = (EntryStep,)
 
+    def baseline_values(self, setup):
+        return {"height_m": 0.0}
+
     def profile_part(self, setup, params, check_range):
         return EntryStep(self.number(params, "height_m", check_range),
                          float(params.get("x_m", 0.0)), float(params.get("ramp_m", ENTRY_RAMP_M)))
@@ -298,6 +301,9 @@ class RailJointEffect(RailProfileEffect):
                   ParameterRange("depth_m", "m", 0.0, 8e-3, False, "dip depth"))
     part_types = (RailJoint,)
     main_parameter = "depth_m"
+
+    def baseline_values(self, setup):
+        return {"depth_m": 0.0}
 
     def default_parameters(self, span_m):
         return {"x_m": 0.4 * span_m, "depth_m": self.parameter("depth_m").from_unit(0.5)}

@@ -107,6 +107,9 @@ class PayloadEffect(Effect):
         mass = self.number(params, "mass_per_car_kg", check_range)
         return setup.map_trains(lambda train: with_payload(train, mass))
 
+    def baseline_values(self, setup):
+        return {"mass_per_car_kg": 0.0}
+
     def fit(self, ctx) -> CandidateFit:
         return fit_scalar(ctx, self, 0.0)
 
